@@ -1,0 +1,323 @@
+//! The behaviour stack over a whole formation: which behaviours act on each UAV, their sum
+//! and the speed limit. Pure: positions in, velocity commands out.
+
+use crate::behaviour;
+use crate::geom::{Vec2, heading_of, pair_fallback, saturate};
+use crate::grid::NeighbourGrid;
+use crate::params::{Params, ReconfigurationRange};
+use crate::vshape::{desired_position, leader_index};
+use crate::world::World;
+
+/// What the controller knows of one UAV.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UavState {
+    pub p: Vec2,
+    /// Last applied (saturated) velocity.
+    pub v: Vec2,
+    /// Heading of the last applied velocity that had one (rad).
+    pub heading: f64,
+}
+
+impl UavState {
+    pub fn at(p: Vec2) -> Self {
+        Self {
+            p,
+            ..Self::default()
+        }
+    }
+
+    /// Single-integrator step (eq. 1) with the heading of eq. 2; a UAV at rest keeps its heading.
+    pub fn advance(&mut self, u: Vec2, dt: f64) {
+        self.p += u * dt;
+        self.v = u;
+        if let Some(h) = heading_of(u) {
+            self.heading = h;
+        }
+    }
+}
+
+/// A behaviour counts as active when its term exceeds this norm (m/s). It reproduces the
+/// pattern of the paper's "number of UAVs activating reconfiguration" figure.
+pub const ACTIVE_THRESHOLD: f64 = 1e-4;
+
+/// Each behaviour's contribution to one UAV's command, before the speed limit.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Terms {
+    pub formation: Vec2,
+    pub goal: Vec2,
+    pub obstacle: Vec2,
+    pub collision: Vec2,
+    pub reconfiguration: Vec2,
+}
+
+impl Terms {
+    pub fn sum(&self) -> Vec2 {
+        self.formation + self.goal + self.obstacle + self.collision + self.reconfiguration
+    }
+
+    /// Letters of the active behaviours, in the fixed order f, g, o, c, r (e.g. "for").
+    pub fn active_letters(&self) -> String {
+        let mut s = String::with_capacity(5);
+        for (c, t) in [
+            ('f', self.formation),
+            ('g', self.goal),
+            ('o', self.obstacle),
+            ('c', self.collision),
+            ('r', self.reconfiguration),
+        ] {
+            if !(t.norm() <= ACTIVE_THRESHOLD) {
+                s.push(c);
+            }
+        }
+        s
+    }
+
+    pub fn reconfiguration_active(&self) -> bool {
+        !(self.reconfiguration.norm() <= ACTIVE_THRESHOLD)
+    }
+}
+
+/// One UAV's command: the saturated velocity and the terms that made it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Command {
+    pub u: Vec2,
+    pub terms: Terms,
+}
+
+/// Where the V is anchored this step: the leader's slot, position, velocity and heading.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FormationFrame {
+    pub leader: usize,
+    pub p_l: Vec2,
+    pub u_l: Vec2,
+    pub psi_l: f64,
+}
+
+impl FormationFrame {
+    /// The leader's heading is that of its last applied velocity; a leader at rest points the
+    /// V at the goal instead (and keeps its old heading when it sits on the goal).
+    pub fn of(states: &[UavState], goal: Vec2) -> Self {
+        let leader = leader_index(states.len());
+        let s = states[leader];
+        let psi_l = heading_of(s.v)
+            .or_else(|| heading_of(goal - s.p))
+            .unwrap_or(s.heading);
+        Self {
+            leader,
+            p_l: s.p,
+            u_l: s.v,
+            psi_l,
+        }
+    }
+
+    pub fn desired(&self, i: usize, params: &Params) -> Vec2 {
+        desired_position(i, self.leader, self.p_l, self.psi_l, params.d, params.alpha)
+    }
+}
+
+/// The behaviour stack with its reusable scratch space.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    params: Params,
+    grid: NeighbourGrid,
+    positions: Vec<Vec2>,
+    neighbours: Vec<usize>,
+}
+
+impl Controller {
+    pub fn new(params: Params) -> Self {
+        Self {
+            grid: NeighbourGrid::new(params.r_s),
+            params,
+            positions: Vec::new(),
+            neighbours: Vec::new(),
+        }
+    }
+
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Commands for every UAV from one snapshot (the synchronous update).
+    pub fn commands(
+        &mut self,
+        states: &[UavState],
+        world: &World,
+        goal: Vec2,
+        out: &mut Vec<Command>,
+    ) {
+        out.clear();
+        if states.is_empty() {
+            return;
+        }
+        let frame = FormationFrame::of(states, goal);
+        let gated = self.params.profile.reconfiguration_range == ReconfigurationRange::Sensing;
+        if gated {
+            self.positions.clear();
+            self.positions.extend(states.iter().map(|s| s.p));
+            self.grid.rebuild(&self.positions);
+        }
+        let mut nb = std::mem::take(&mut self.neighbours);
+        for i in 0..states.len() {
+            if gated {
+                self.grid.neighbours(
+                    &self.positions,
+                    i,
+                    self.params.r_s,
+                    self.params.profile.gate,
+                    &mut nb,
+                );
+                out.push(self.command_from(i, states, &frame, world, goal, &nb));
+            } else {
+                out.push(self.command(i, states, world, goal));
+            }
+        }
+        self.neighbours = nb;
+    }
+
+    /// Command for UAV `i` alone, looking at every other UAV: for the sequential update, where
+    /// positions change between UAVs and a grid would go stale.
+    pub fn command(&self, i: usize, states: &[UavState], world: &World, goal: Vec2) -> Command {
+        let frame = FormationFrame::of(states, goal);
+        let others: Vec<usize> = (0..states.len()).filter(|&j| j != i).collect();
+        self.command_from(i, states, &frame, world, goal, &others)
+    }
+
+    /// Command for UAV `i` given the candidate UAVs it may interact with. Range gates are
+    /// applied here, so passing every UAV is always correct.
+    fn command_from(
+        &self,
+        i: usize,
+        states: &[UavState],
+        frame: &FormationFrame,
+        world: &World,
+        goal: Vec2,
+        candidates: &[usize],
+    ) -> Command {
+        let p = &self.params;
+        let prof = &p.profile;
+        let g = &p.gains;
+        let guard = prof.guard();
+        let p_i = states[i].p;
+        let mut t = Terms::default();
+
+        if i == frame.leader {
+            t.goal = behaviour::goal(p_i, goal, g.k_g, prof.goal_speed_limit, prof.goal_deadband);
+        } else {
+            t.formation = behaviour::formation(p_i, frame.desired(i, p), frame.u_l, g.k_f);
+        }
+
+        let gated = prof.reconfiguration_range == ReconfigurationRange::Sensing;
+        for &j in candidates {
+            let p_ij = p_i - states[j].p;
+            let in_range = prof.gate.admits(p_ij.norm(), p.r_s);
+            let fallback = pair_fallback(i, j);
+            if prof.wing_rule.same_wing(i, j, frame.leader) {
+                if in_range || !gated {
+                    let d_ij = p.d * i.abs_diff(j) as f64;
+                    t.reconfiguration += behaviour::reconfiguration(
+                        p_ij, fallback, d_ij, p.r_a, g.k_r, g.beta_r, guard,
+                    );
+                }
+            } else if in_range {
+                t.collision += behaviour::collision(p_ij, fallback, p.r_a, g.k_c, g.beta_c, guard);
+            }
+        }
+
+        let k_o = g.k_o * prof.obstacle_gain_factor;
+        world.for_each_sensed(p_i, p.r_s, prof.gate, |b| {
+            t.obstacle += behaviour::obstacle(b, k_o, p.r_s, prof.gate, guard);
+        });
+
+        Command {
+            u: saturate(t.sum(), p.v_max),
+            terms: t,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::v2;
+    use crate::params::Profile;
+    use crate::world::narrow_passage;
+
+    fn formed_v(n: usize, params: &Params, p_l: Vec2) -> Vec<UavState> {
+        let l = leader_index(n);
+        (0..n)
+            .map(|i| {
+                let mut s = UavState::at(desired_position(i, l, p_l, 0.0, params.d, params.alpha));
+                s.v = v2(1.0, 0.0);
+                s
+            })
+            .collect()
+    }
+
+    #[test]
+    fn formed_v_in_open_space_moves_as_one() {
+        let params = Params::default();
+        let states = formed_v(5, &params, v2(0.0, 0.0));
+        let mut c = Controller::new(params);
+        let mut out = Vec::new();
+        c.commands(&states, &World::default(), v2(100.0, 0.0), &mut out);
+        // Followers on their slots: formation term is exactly the leader's velocity.
+        for (i, cmd) in out.iter().enumerate() {
+            if i != 2 {
+                assert!((cmd.terms.formation - v2(1.0, 0.0)).norm() < 1e-12, "{i}");
+                // At the desired spacing, same-wing reconfiguration is negligible.
+                assert!(!cmd.terms.reconfiguration_active(), "{i}: {:?}", cmd.terms);
+            }
+        }
+        // Leader: goal term clipped by v_max.
+        assert!((out[2].u - v2(2.0, 0.0)).norm() < 1e-9);
+        assert_eq!(out[2].terms.formation, Vec2::zeros());
+    }
+
+    #[test]
+    fn grid_and_brute_force_commands_are_identical() {
+        let params = Params::default();
+        let states: Vec<UavState> = (0..40)
+            .map(|k| {
+                UavState::at(v2(
+                    (k as f64 * 0.37).sin() * 4.0,
+                    (k as f64 * 0.73).cos() * 3.0 + 3.5,
+                ))
+            })
+            .collect();
+        let world = World::new(narrow_passage(0.7));
+        let goal = v2(22.0, 3.5);
+        let mut c = Controller::new(params);
+        let mut out = Vec::new();
+        c.commands(&states, &world, goal, &mut out);
+        for (i, cmd) in out.iter().enumerate() {
+            assert_eq!(*cmd, c.command(i, &states, &world, goal), "uav {i}");
+        }
+    }
+
+    #[test]
+    fn leader_at_rest_points_at_goal() {
+        let states = vec![UavState::at(v2(0.0, 0.0)), UavState::at(v2(1.0, 1.0))];
+        let f = FormationFrame::of(&states, v2(0.0, 5.0));
+        assert_eq!(f.leader, 0);
+        assert!((f.psi_l - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn reference_profile_leader_sees_right_wing_as_cross_wing() {
+        let params = Params {
+            profile: Profile::reference(),
+            ..Params::default()
+        };
+        let mut states = formed_v(5, &params, v2(0.0, 3.5));
+        // Push UAV 3 (right wing) close to the leader: the leader feels a collision term.
+        states[3].p = v2(-0.2, 3.0);
+        let c = Controller::new(params);
+        let cmd = c.command(2, &states, &World::default(), v2(22.0, 3.5));
+        assert!(cmd.terms.collision.norm() > 0.0);
+        let sym = Controller::new(Params::default());
+        let cmd = sym.command(2, &states, &World::default(), v2(22.0, 3.5));
+        assert_eq!(cmd.terms.collision, Vec2::zeros());
+        assert!(cmd.terms.reconfiguration.norm() > 0.0);
+    }
+}

@@ -1,0 +1,142 @@
+//! Planar vector helpers that every behaviour relies on to stay finite.
+
+use nalgebra::Vector2;
+
+/// A point or velocity in the formation's 2D plane (metres, metres per second).
+pub type Vec2 = Vector2<f64>;
+
+/// Below this norm a vector has no usable direction.
+pub const TINY: f64 = 1e-12;
+
+/// Builds a vector from coordinates.
+#[inline]
+pub fn v2(x: f64, y: f64) -> Vec2 {
+    Vec2::new(x, y)
+}
+
+/// Unit vector at angle `theta` (radians, counter-clockwise from +x).
+#[inline]
+pub fn unit_at(theta: f64) -> Vec2 {
+    let (s, c) = theta.sin_cos();
+    v2(c, s)
+}
+
+/// Direction of `v`, or `fallback` when `v` is too short to have one.
+///
+/// Coincident UAVs or a UAV exactly on a boundary point would otherwise divide by zero.
+#[inline]
+pub fn direction_or(v: Vec2, fallback: Vec2) -> Vec2 {
+    let n = v.norm();
+    if n > TINY && n.is_finite() {
+        v / n
+    } else {
+        fallback
+    }
+}
+
+/// Deterministic, antisymmetric direction that separates two coincident UAVs `i` and `j`:
+/// `pair_fallback(i, j) == -pair_fallback(j, i)`, so the pair pushes itself apart.
+pub fn pair_fallback(i: usize, j: usize) -> Vec2 {
+    let (lo, hi) = if i < j { (i, j) } else { (j, i) };
+    // Golden-angle spread so different pairs split along different directions.
+    let theta = 2.399_963_229_728_653 * (lo as f64 + 1.0) + 0.618_033_988_749_895 * (hi as f64);
+    let u = unit_at(theta);
+    if i < j { u } else { -u }
+}
+
+/// Clips `v` to norm `v_max` and guarantees a finite result.
+///
+/// Finite input is clipped by norm. Non-finite input (an unguarded singular term) keeps the
+/// sign of its infinite components and becomes a full-speed command along them; NaN
+/// components count as zero. This is the last line that keeps NaN out of every set-point.
+pub fn saturate(v: Vec2, v_max: f64) -> Vec2 {
+    if v.x.is_finite() && v.y.is_finite() {
+        let n = v.norm();
+        if n > v_max && n.is_finite() {
+            return v * (v_max / n);
+        }
+        if n.is_finite() {
+            return v;
+        }
+        // Both components finite but the norm overflowed: scale first.
+        let m = v.x.abs().max(v.y.abs());
+        return direction_or(v / m, Vec2::zeros()) * v_max;
+    }
+    let pick = |c: f64| {
+        if c.is_infinite() { c.signum() } else { 0.0 }
+    };
+    let d = v2(pick(v.x), pick(v.y));
+    direction_or(d, Vec2::zeros()) * v_max
+}
+
+/// Closest point to `p` on the segment `a`-`b`.
+#[inline]
+pub fn closest_on_segment(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    if len2 <= TINY {
+        return a;
+    }
+    let t = ((p - a).dot(&ab) / len2).clamp(0.0, 1.0);
+    a + ab * t
+}
+
+/// Heading (radians) of a velocity, or `None` when the velocity is too small to define one.
+#[inline]
+pub fn heading_of(v: Vec2) -> Option<f64> {
+    if v.norm() > 1e-9 {
+        Some(v.y.atan2(v.x))
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn saturate_clips_by_norm() {
+        let v = saturate(v2(3.0, 4.0), 2.0);
+        assert!((v.norm() - 2.0).abs() < 1e-12);
+        assert!((v.x - 1.2).abs() < 1e-12 && (v.y - 1.6).abs() < 1e-12);
+        assert_eq!(saturate(v2(0.3, 0.4), 2.0), v2(0.3, 0.4));
+    }
+
+    #[test]
+    fn saturate_never_returns_nan() {
+        for v in [
+            v2(f64::INFINITY, 1.0),
+            v2(f64::NAN, 1.0),
+            v2(f64::NAN, f64::NAN),
+            v2(f64::NEG_INFINITY, f64::INFINITY),
+            v2(1e308, 1e308),
+        ] {
+            let s = saturate(v, 2.0);
+            assert!(s.x.is_finite() && s.y.is_finite(), "{v:?} -> {s:?}");
+            assert!(s.norm() <= 2.0 + 1e-12);
+        }
+        assert_eq!(saturate(v2(f64::INFINITY, 1.0), 2.0), v2(2.0, 0.0));
+        assert_eq!(saturate(v2(f64::NAN, f64::NAN), 2.0), v2(0.0, 0.0));
+    }
+
+    #[test]
+    fn pair_fallback_is_antisymmetric_unit() {
+        for (i, j) in [(0, 1), (3, 7), (10, 2)] {
+            let a = pair_fallback(i, j);
+            let b = pair_fallback(j, i);
+            assert!((a + b).norm() < 1e-15);
+            assert!((a.norm() - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn closest_on_segment_clamps() {
+        let a = v2(0.0, 0.0);
+        let b = v2(2.0, 0.0);
+        assert_eq!(closest_on_segment(v2(1.0, 1.0), a, b), v2(1.0, 0.0));
+        assert_eq!(closest_on_segment(v2(-1.0, 1.0), a, b), a);
+        assert_eq!(closest_on_segment(v2(5.0, -1.0), a, b), b);
+        assert_eq!(closest_on_segment(v2(5.0, -1.0), a, a), a);
+    }
+}

@@ -1,0 +1,154 @@
+//! Uniform-grid neighbour queries, so a control step stays near O(n) for large swarms.
+
+use crate::geom::Vec2;
+use crate::world::Gate;
+use rustc_hash::FxHashMap;
+
+/// Points bucketed into square cells at least as large as the query radius, so every
+/// neighbour within the radius lies in the 3 x 3 block of cells around a point.
+#[derive(Clone, Debug, Default)]
+pub struct NeighbourGrid {
+    cell: f64,
+    /// (cell key, point index), sorted by key.
+    entries: Vec<(u64, u32)>,
+    /// Cell key to its range in `entries`.
+    cells: FxHashMap<u64, (u32, u32)>,
+}
+
+#[inline]
+fn cell_coord(v: f64, inv_cell: f64) -> i32 {
+    // `as` saturates, and maps NaN to 0: a query is then merely slower, never wrong.
+    (v * inv_cell).floor() as i32
+}
+
+#[inline]
+fn key(cx: i32, cy: i32) -> u64 {
+    ((cx as u32 as u64) << 32) | cy as u32 as u64
+}
+
+impl NeighbourGrid {
+    /// A grid for queries up to `radius`. The cell is a hair larger than the radius so a
+    /// rounding error in `floor` can never put a neighbour two cells away.
+    pub fn new(radius: f64) -> Self {
+        assert!(
+            radius > 0.0 && radius.is_finite(),
+            "grid radius must be positive"
+        );
+        Self {
+            cell: radius * (1.0 + 1e-9) + 1e-12,
+            ..Self::default()
+        }
+    }
+
+    pub fn rebuild(&mut self, positions: &[Vec2]) {
+        let inv = 1.0 / self.cell;
+        self.entries.clear();
+        self.entries.extend(
+            positions
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (key(cell_coord(p.x, inv), cell_coord(p.y, inv)), i as u32)),
+        );
+        self.entries.sort_unstable();
+        self.cells.clear();
+        let mut start = 0usize;
+        while start < self.entries.len() {
+            let k = self.entries[start].0;
+            let mut end = start + 1;
+            while end < self.entries.len() && self.entries[end].0 == k {
+                end += 1;
+            }
+            self.cells.insert(k, (start as u32, end as u32));
+            start = end;
+        }
+    }
+
+    /// Indices `j != i` with `|p_j - p_i|` admitted by `gate` against `radius`, ascending.
+    ///
+    /// Ascending order makes every sum over neighbours add in the same order as a brute-force
+    /// loop, so results are bit-identical to it. `radius` must not exceed the grid's.
+    pub fn neighbours(
+        &self,
+        positions: &[Vec2],
+        i: usize,
+        radius: f64,
+        gate: Gate,
+        out: &mut Vec<usize>,
+    ) {
+        out.clear();
+        let p = positions[i];
+        let inv = 1.0 / self.cell;
+        let cx = cell_coord(p.x, inv);
+        let cy = cell_coord(p.y, inv);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                let k = key(cx.saturating_add(dx), cy.saturating_add(dy));
+                if let Some(&(s, e)) = self.cells.get(&k) {
+                    for &(_, j) in &self.entries[s as usize..e as usize] {
+                        let j = j as usize;
+                        if j != i && gate.admits((positions[j] - p).norm(), radius) {
+                            out.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+}
+
+/// The brute-force reference the grid must agree with.
+pub fn neighbours_brute_force(positions: &[Vec2], i: usize, radius: f64, gate: Gate) -> Vec<usize> {
+    let p = positions[i];
+    (0..positions.len())
+        .filter(|&j| j != i && gate.admits((positions[j] - p).norm(), radius))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::v2;
+    use proptest::prelude::*;
+
+    #[test]
+    fn finds_exactly_at_radius_with_inclusive_gate() {
+        let ps = vec![
+            v2(0.0, 0.0),
+            v2(2.0, 0.0),
+            v2(0.0, -2.0),
+            v2(2.0000001, 0.0),
+        ];
+        let mut g = NeighbourGrid::new(2.0);
+        g.rebuild(&ps);
+        let mut out = Vec::new();
+        g.neighbours(&ps, 0, 2.0, Gate::Inclusive, &mut out);
+        assert_eq!(out, vec![1, 2]);
+        g.neighbours(&ps, 0, 2.0, Gate::Strict, &mut out);
+        assert!(out.is_empty());
+    }
+
+    proptest! {
+        #[test]
+        fn grid_equals_brute_force(
+            pts in prop::collection::vec((-30.0f64..30.0, -30.0f64..30.0), 1..120),
+            snap in any::<bool>(),
+            inclusive in any::<bool>(),
+        ) {
+            // Snapping to a 0.5 m lattice produces many pairs at exactly the radius.
+            let ps: Vec<Vec2> = pts
+                .iter()
+                .map(|&(x, y)| if snap { v2((x * 2.0).round() / 2.0, (y * 2.0).round() / 2.0) } else { v2(x, y) })
+                .collect();
+            let gate = if inclusive { Gate::Inclusive } else { Gate::Strict };
+            let mut g = NeighbourGrid::new(2.0);
+            g.rebuild(&ps);
+            let mut out = Vec::new();
+            for i in 0..ps.len() {
+                g.neighbours(&ps, i, 2.0, gate, &mut out);
+                prop_assert_eq!(&out, &neighbours_brute_force(&ps, i, 2.0, gate));
+            }
+        }
+    }
+}

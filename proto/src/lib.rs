@@ -1,0 +1,21 @@
+//! What the companion and the simulated autopilots share.
+//!
+//! Everything here is pure: no IO, no clock reads. Time, when it matters, comes in as an
+//! argument, so the same code runs in real time, sped up, in lock-step and in tests.
+
+pub mod behaviour;
+pub mod controller;
+pub mod frame;
+pub mod geom;
+pub mod grid;
+pub mod params;
+pub mod scenario;
+pub mod start;
+pub mod vshape;
+pub mod world;
+
+pub use controller::{Command, Controller, FormationFrame, Terms, UavState};
+pub use geom::{Vec2, v2};
+pub use params::{Gains, Params, Profile};
+pub use scenario::{Scenario, ScenarioError};
+pub use world::{Obstacle, Polygon, World};

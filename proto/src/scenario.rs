@@ -1,0 +1,620 @@
+//! Scenario files: TOML in, a validated [`Scenario`] out, or one error naming the file, the
+//! field and the rule it breaks.
+
+use crate::geom::{Vec2, v2};
+use crate::params::{Gains, Params, Profile};
+use crate::world::{NARROW_PASSAGE_MAX_WIDTH, Obstacle, Polygon, World, narrow_passage};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The file as written. Public so that tools (sweeps) can change a field and validate again.
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default)]
+    pub description: Option<String>,
+    pub formation: FormationSection,
+    #[serde(default)]
+    pub gains: Gains,
+    #[serde(default)]
+    pub uav: UavSection,
+    #[serde(default)]
+    pub profile: Profile,
+    #[serde(default)]
+    pub run: RunSection,
+    pub start: StartSection,
+    pub goal: GoalSection,
+    #[serde(default)]
+    pub world: WorldSection,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormationSection {
+    /// Number of UAVs.
+    pub n: usize,
+    /// Desired distance between consecutive UAVs (m).
+    pub d: f64,
+    /// Wing bearing from the leader's heading, in degrees (135 = 3 pi / 4).
+    pub alpha_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UavSection {
+    pub r_a: f64,
+    pub r_s: f64,
+    pub v_max: f64,
+}
+
+impl Default for UavSection {
+    fn default() -> Self {
+        Self {
+            r_a: 0.3,
+            r_s: 2.0,
+            v_max: 2.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunSection {
+    /// Control period (s).
+    pub dt: f64,
+    pub max_steps: u64,
+    /// The run ends when the leader is within this distance of the goal (m).
+    pub goal_tolerance: f64,
+    /// Seed of the start sampling; `--seed` overrides it.
+    pub seed: u64,
+    /// Samples before this time (s) belong to the start: they count for `min_pair_distance`
+    /// but not for `min_pair_distance_after_start` or `collisions`.
+    pub start_window_s: f64,
+}
+
+impl Default for RunSection {
+    fn default() -> Self {
+        Self {
+            dt: 0.02,
+            max_steps: 10_000,
+            goal_tolerance: 0.1,
+            seed: 1,
+            start_window_s: 1.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct StartSection {
+    /// Centre of the start square (m).
+    pub center: [f64; 2],
+    /// Half-width of the start square (m): each UAV is drawn uniformly in centre +- spread.
+    #[serde(default = "default_spread")]
+    pub spread: f64,
+    /// Explicit start positions, one per UAV in slot order; they override sampling.
+    #[serde(default)]
+    pub positions: Option<Vec<[f64; 2]>>,
+}
+
+fn default_spread() -> f64 {
+    1.0
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalSection {
+    pub position: [f64; 2],
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldSection {
+    /// Area drawn in plots: `[[x_min, y_min], [x_max, y_max]]`. Its edges are not walls.
+    #[serde(default)]
+    pub bounds: Option<[[f64; 2]; 2]>,
+    /// The published narrow-passage map, with its corridor width as a parameter.
+    #[serde(default)]
+    pub narrow_passage: Option<NarrowPassageSection>,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct NarrowPassageSection {
+    /// Corridor width (m); the published map has 0.7.
+    pub width: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ObstacleSpec {
+    Polygon { vertices: Vec<[f64; 2]> },
+    Circle { center: [f64; 2], radius: f64 },
+}
+
+/// A validated scenario, ready to run.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub source: PathBuf,
+    pub n: usize,
+    pub params: Params,
+    pub run: RunSection,
+    pub start_center: Vec2,
+    pub start_spread: f64,
+    pub start_positions: Option<Vec<Vec2>>,
+    pub goal: Vec2,
+    pub world: World,
+    /// The file as parsed, for tools that change a field and validate again.
+    pub file: ScenarioFile,
+}
+
+/// Why a scenario file was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{file}: cannot read the file: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}:{column}: field `{field}`: {message}")]
+    Parse {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        field: String,
+        message: String,
+    },
+    #[error("{file}: field `{field}`: {rule}")]
+    Invalid {
+        file: PathBuf,
+        field: String,
+        rule: String,
+    },
+}
+
+impl ScenarioError {
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ScenarioError::Read { .. } => None,
+            ScenarioError::Parse { field, .. } | ScenarioError::Invalid { field, .. } => {
+                Some(field)
+            }
+        }
+    }
+}
+
+impl Scenario {
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            file: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates TOML text; `path` names the file in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| parse_error(e, text, path))?;
+        Self::from_file(file, path)
+    }
+
+    /// Validates a parsed file.
+    pub fn from_file(file: ScenarioFile, path: &Path) -> Result<Self, ScenarioError> {
+        Validator { path }.validate(file)
+    }
+}
+
+fn parse_error(e: toml::de::Error, text: &str, path: &Path) -> ScenarioError {
+    let offset = e.span().map(|s| s.start).unwrap_or(0).min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = offset - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+    ScenarioError::Parse {
+        file: path.to_owned(),
+        line,
+        column,
+        field: field_at(text, offset),
+        message: e.message().trim().to_owned(),
+    }
+}
+
+/// Dotted name of the key at byte `offset`: the last table header above it plus the key on its line.
+fn field_at(text: &str, offset: usize) -> String {
+    let line_start = text[..offset].rfind('\n').map(|i| i + 1).unwrap_or(0);
+    let line_end = text[offset..]
+        .find('\n')
+        .map(|i| offset + i)
+        .unwrap_or(text.len());
+    let line = text[line_start..line_end].trim();
+    let header = |l: &str| {
+        let l = l.trim();
+        l.starts_with('[').then(|| {
+            l.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_owned()
+        })
+    };
+    if let Some(h) = header(line) {
+        return h;
+    }
+    let section = text[..line_start].lines().rev().find_map(header);
+    let key = line.split('=').next().unwrap_or("").trim();
+    match (section, key.is_empty()) {
+        (Some(s), false) => format!("{s}.{key}"),
+        (Some(s), true) => s,
+        (None, false) => key.to_owned(),
+        (None, true) => "(top level)".to_owned(),
+    }
+}
+
+struct Validator<'a> {
+    path: &'a Path,
+}
+
+impl Validator<'_> {
+    fn err(&self, field: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
+        ScenarioError::Invalid {
+            file: self.path.to_owned(),
+            field: field.into(),
+            rule: rule.into(),
+        }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.err(field, format!("must be a finite number > 0 (got {v})")))
+        }
+    }
+
+    fn point(&self, field: &str, p: [f64; 2]) -> Result<Vec2, ScenarioError> {
+        if p.iter().all(|c| c.is_finite()) {
+            Ok(v2(p[0], p[1]))
+        } else {
+            Err(self.err(field, format!("coordinates must be finite (got {p:?})")))
+        }
+    }
+
+    fn outside(&self, field: &str, p: Vec2, world: &World) -> Result<(), ScenarioError> {
+        if world.inside_any(p) {
+            Err(self.err(
+                field,
+                format!(
+                    "({}, {}) lies inside an obstacle; it must be outside",
+                    p.x, p.y
+                ),
+            ))
+        } else {
+            Ok(())
+        }
+    }
+
+    fn validate(&self, file: ScenarioFile) -> Result<Scenario, ScenarioError> {
+        let f = &file.formation;
+        if f.n < 2 {
+            return Err(self.err(
+                "formation.n",
+                format!("a formation needs n >= 2 UAVs (got {})", f.n),
+            ));
+        }
+        self.positive("formation.d", f.d)?;
+        if !(f.alpha_deg.is_finite() && f.alpha_deg > 0.0 && f.alpha_deg <= 180.0) {
+            return Err(self.err(
+                "formation.alpha_deg",
+                format!(
+                    "must be in (0, 180] degrees from the leader's heading (got {})",
+                    f.alpha_deg
+                ),
+            ));
+        }
+        let g = &file.gains;
+        for (name, v) in [
+            ("gains.k_f", g.k_f),
+            ("gains.k_g", g.k_g),
+            ("gains.k_o", g.k_o),
+            ("gains.k_c", g.k_c),
+            ("gains.beta_c", g.beta_c),
+            ("gains.k_r", g.k_r),
+            ("gains.beta_r", g.beta_r),
+        ] {
+            self.positive(name, v)?;
+        }
+        let u = &file.uav;
+        self.positive("uav.r_a", u.r_a)?;
+        self.positive("uav.r_s", u.r_s)?;
+        self.positive("uav.v_max", u.v_max)?;
+        if u.r_a >= u.r_s {
+            return Err(self.err(
+                "uav.r_a",
+                format!("the alert radius must be smaller than the sensing radius: r_a < r_s (got {} >= {})", u.r_a, u.r_s),
+            ));
+        }
+        let pr = &file.profile;
+        self.positive("profile.guard_distance", pr.guard_distance)?;
+        if pr.singularity_guards && pr.guard_distance >= u.r_a {
+            return Err(self.err(
+                "profile.guard_distance",
+                format!(
+                    "must be smaller than uav.r_a (got {} >= {})",
+                    pr.guard_distance, u.r_a
+                ),
+            ));
+        }
+        if let Some(l) = pr.goal_speed_limit {
+            self.positive("profile.goal_speed_limit", l)?;
+        }
+        if !(pr.goal_deadband.is_finite() && pr.goal_deadband >= 0.0) {
+            return Err(self.err(
+                "profile.goal_deadband",
+                format!("must be a finite number >= 0 (got {})", pr.goal_deadband),
+            ));
+        }
+        self.positive("profile.obstacle_gain_factor", pr.obstacle_gain_factor)?;
+        let r = &file.run;
+        self.positive("run.dt", r.dt)?;
+        if r.max_steps == 0 {
+            return Err(self.err("run.max_steps", "must be at least 1"));
+        }
+        self.positive("run.goal_tolerance", r.goal_tolerance)?;
+        if !(r.start_window_s.is_finite() && r.start_window_s >= 0.0) {
+            return Err(self.err(
+                "run.start_window_s",
+                format!("must be a finite number >= 0 (got {})", r.start_window_s),
+            ));
+        }
+
+        let mut obstacles = Vec::new();
+        if let Some(np) = &file.world.narrow_passage {
+            if !(np.width.is_finite() && np.width > 0.0 && np.width < NARROW_PASSAGE_MAX_WIDTH) {
+                return Err(self.err(
+                    "world.narrow_passage.width",
+                    format!(
+                        "must be in (0, {NARROW_PASSAGE_MAX_WIDTH}) m (got {})",
+                        np.width
+                    ),
+                ));
+            }
+            obstacles.extend(narrow_passage(np.width));
+        }
+        for (k, o) in file.world.obstacles.iter().enumerate() {
+            let field = format!("world.obstacles[{k}]");
+            obstacles.push(match o {
+                ObstacleSpec::Polygon { vertices } => {
+                    let vs = vertices
+                        .iter()
+                        .map(|&p| self.point(&format!("{field}.vertices"), p))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    Obstacle::Polygon(
+                        Polygon::new(vs)
+                            .map_err(|e| self.err(format!("{field}.vertices"), e.to_string()))?,
+                    )
+                }
+                ObstacleSpec::Circle { center, radius } => {
+                    let c = self.point(&format!("{field}.center"), *center)?;
+                    self.positive(&format!("{field}.radius"), *radius)?;
+                    Obstacle::Circle {
+                        center: c,
+                        radius: *radius,
+                    }
+                }
+            });
+        }
+        let mut world = World::new(obstacles);
+        if let Some([lo, hi]) = file.world.bounds {
+            let lo = self.point("world.bounds", lo)?;
+            let hi = self.point("world.bounds", hi)?;
+            if !(lo.x < hi.x && lo.y < hi.y) {
+                return Err(self.err(
+                    "world.bounds",
+                    "must be [[x_min, y_min], [x_max, y_max]] with min < max",
+                ));
+            }
+            world.bounds = Some((lo, hi));
+        }
+
+        let goal = self.point("goal.position", file.goal.position)?;
+        self.outside("goal.position", goal, &world)?;
+        let center = self.point("start.center", file.start.center)?;
+        self.outside("start.center", center, &world)?;
+        let start_positions = match &file.start.positions {
+            Some(ps) => {
+                if ps.len() != f.n {
+                    return Err(self.err(
+                        "start.positions",
+                        format!(
+                            "must list one position per UAV: formation.n = {} but {} given",
+                            f.n,
+                            ps.len()
+                        ),
+                    ));
+                }
+                let mut out = Vec::with_capacity(ps.len());
+                for (k, &p) in ps.iter().enumerate() {
+                    let field = format!("start.positions[{k}]");
+                    let p = self.point(&field, p)?;
+                    self.outside(&field, p, &world)?;
+                    out.push(p);
+                }
+                Some(out)
+            }
+            None => {
+                self.positive("start.spread", file.start.spread)?;
+                // Packing bound: n discs of diameter r_a must fit in the square.
+                let side = 2.0 * file.start.spread;
+                let capacity = ((side / u.r_a).floor() + 1.0).powi(2);
+                if (f.n as f64) > capacity {
+                    return Err(self.err(
+                        "start.spread",
+                        format!(
+                            "a square of half-width {} m cannot hold {} UAVs r_a = {} m apart",
+                            file.start.spread, f.n, u.r_a
+                        ),
+                    ));
+                }
+                None
+            }
+        };
+
+        let params = Params {
+            d: f.d,
+            alpha: f.alpha_deg.to_radians(),
+            gains: *g,
+            r_a: u.r_a,
+            r_s: u.r_s,
+            v_max: u.v_max,
+            profile: *pr,
+        };
+        let name = file.name.clone().unwrap_or_else(|| {
+            self.path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "scenario".into())
+        });
+        Ok(Scenario {
+            name,
+            source: self.path.to_owned(),
+            n: f.n,
+            params,
+            run: r.clone(),
+            start_center: center,
+            start_spread: file.start.spread,
+            start_positions,
+            goal,
+            world,
+            file,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[formation]
+n = 5
+d = 0.8
+alpha_deg = 135.0
+
+[start]
+center = [-20.0, 3.5]
+
+[goal]
+position = [22.0, 3.5]
+
+[world.narrow_passage]
+width = 0.7
+"#;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("test.toml"))
+    }
+
+    #[test]
+    fn good_file_parses_with_defaults() {
+        let s = parse(GOOD).unwrap();
+        assert_eq!(s.n, 5);
+        assert_eq!(s.params.gains, Gains::default());
+        assert_eq!(s.world.obstacles.len(), 2);
+        assert!((s.params.alpha - 3.0 * std::f64::consts::FRAC_PI_4).abs() < 1e-15);
+        assert_eq!(s.name, "test");
+    }
+
+    fn invalid_field(text: &str) -> String {
+        let e = parse(text).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("test.toml"), "{msg}");
+        e.field().unwrap().to_owned()
+    }
+
+    #[test]
+    fn unknown_key_is_rejected_with_its_name() {
+        let e = parse(&GOOD.replace("n = 5", "n = 5\nwingspan = 3")).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("wingspan") && msg.contains("unknown field"),
+            "{msg}"
+        );
+        assert_eq!(e.field(), Some("formation.wingspan"));
+    }
+
+    #[test]
+    fn wrong_type_names_field() {
+        let e = parse(&GOOD.replace("d = 0.8", "d = \"wide\"")).unwrap_err();
+        assert_eq!(e.field(), Some("formation.d"), "{e}");
+    }
+
+    #[test]
+    fn malformed_toml_is_an_error() {
+        assert!(matches!(
+            parse("[formation\nn = 5"),
+            Err(ScenarioError::Parse { .. })
+        ));
+    }
+
+    #[test]
+    fn rules_name_their_field() {
+        assert_eq!(
+            invalid_field(&GOOD.replace("n = 5", "n = 1")),
+            "formation.n"
+        );
+        assert_eq!(
+            invalid_field(&GOOD.replace("d = 0.8", "d = -1.0")),
+            "formation.d"
+        );
+        assert_eq!(
+            invalid_field(&format!("{GOOD}\n[uav]\nr_a = 2.5\n")),
+            "uav.r_a"
+        );
+        assert_eq!(
+            invalid_field(&format!("{GOOD}\n[run]\ndt = 0.0\n")),
+            "run.dt"
+        );
+        assert_eq!(
+            invalid_field(&format!("{GOOD}\n[uav]\nv_max = -2.0\n")),
+            "uav.v_max"
+        );
+        assert_eq!(
+            invalid_field(&GOOD.replace("[22.0, 3.5]", "[12.0, 3.0]")),
+            "goal.position"
+        );
+        assert_eq!(
+            invalid_field(&GOOD.replace("[-20.0, 3.5]", "[12.0, 4.0]")),
+            "start.center"
+        );
+        assert_eq!(
+            invalid_field(&GOOD.replace("width = 0.7", "width = 9.0")),
+            "world.narrow_passage.width"
+        );
+        assert_eq!(
+            invalid_field(&GOOD.replace(
+                "center = [-20.0, 3.5]",
+                "center = [-20.0, 3.5]\npositions = [[0.0, 0.0]]"
+            )),
+            "start.positions"
+        );
+        assert_eq!(
+            invalid_field(&format!(
+                "{GOOD}\n[[world.obstacles]]\ntype = \"circle\"\ncenter = [0.0, 0.0]\nradius = 0.0\n"
+            )),
+            "world.obstacles[0].radius"
+        );
+        assert_eq!(
+            invalid_field(&format!(
+                "{GOOD}\n[[world.obstacles]]\ntype = \"polygon\"\nvertices = [[0.0, 0.0], [1.0, 1.0]]\n"
+            )),
+            "world.obstacles[0].vertices"
+        );
+    }
+}

@@ -1,0 +1,112 @@
+//! V-shape geometry (eqs. 3-4 of the paper) and which UAVs share a wing.
+
+use crate::geom::{Vec2, unit_at};
+use serde::{Deserialize, Serialize};
+
+/// Slot of the leader among `n` UAVs, 0-based: the paper's l = ceil(n/2), 1-based.
+///
+/// Works for even `n` too (the published code's (n+1)/2 only works for odd `n`): with n = 4 the
+/// leader is slot 1, one UAV on the left wing and two on the right.
+#[inline]
+pub fn leader_index(n: usize) -> usize {
+    n.div_ceil(2).saturating_sub(1)
+}
+
+/// Desired position of slot `i` (eq. 4): `d |l - i|` from the leader along the bearing
+/// `psi_l + alpha` for the left wing (`i < l`), `psi_l - alpha` for the right wing.
+#[inline]
+pub fn desired_position(
+    i: usize,
+    leader: usize,
+    p_l: Vec2,
+    psi_l: f64,
+    d: f64,
+    alpha: f64,
+) -> Vec2 {
+    let d_i = d * i.abs_diff(leader) as f64;
+    let bearing = if i < leader {
+        psi_l + alpha
+    } else {
+        psi_l - alpha
+    };
+    if i == leader {
+        p_l
+    } else {
+        p_l + unit_at(bearing) * d_i
+    }
+}
+
+/// Which pairs count as "the same wing", and so get the reconfiguration term instead of the
+/// collision term.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WingRule {
+    /// The leader belongs to both wings: every pair involving the leader is same-wing.
+    #[default]
+    Symmetric,
+    /// The published code's rule: (i <= l and j <= l) or (i > l and j >= l). Followers treat
+    /// the leader as same-wing, but the leader treats only the left wing so.
+    Reference,
+}
+
+impl WingRule {
+    #[inline]
+    pub fn same_wing(self, i: usize, j: usize, leader: usize) -> bool {
+        match self {
+            WingRule::Symmetric => i == leader || j == leader || (i < leader) == (j < leader),
+            WingRule::Reference => (i <= leader && j <= leader) || (i > leader && j >= leader),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::v2;
+    use std::f64::consts::PI;
+
+    #[test]
+    fn leader_is_ceil_half() {
+        assert_eq!(leader_index(2), 0);
+        assert_eq!(leader_index(3), 1);
+        assert_eq!(leader_index(4), 1);
+        assert_eq!(leader_index(5), 2);
+        assert_eq!(leader_index(6), 2);
+    }
+
+    #[test]
+    fn desired_positions_trail_behind_the_leader() {
+        // n = 5, heading +x, d = 0.8, alpha = 3 pi / 4.
+        let p_l = v2(1.0, 2.0);
+        let a = 3.0 * PI / 4.0;
+        let s = 0.8 / 2f64.sqrt();
+        let p0 = desired_position(0, 2, p_l, 0.0, 0.8, a);
+        let p1 = desired_position(1, 2, p_l, 0.0, 0.8, a);
+        let p3 = desired_position(3, 2, p_l, 0.0, 0.8, a);
+        let p4 = desired_position(4, 2, p_l, 0.0, 0.8, a);
+        assert!((p1 - v2(1.0 - s, 2.0 + s)).norm() < 1e-12);
+        assert!((p0 - v2(1.0 - 2.0 * s, 2.0 + 2.0 * s)).norm() < 1e-12);
+        assert!((p3 - v2(1.0 - s, 2.0 - s)).norm() < 1e-12);
+        assert!((p4 - v2(1.0 - 2.0 * s, 2.0 - 2.0 * s)).norm() < 1e-12);
+        assert_eq!(desired_position(2, 2, p_l, 0.3, 0.8, a), p_l);
+        // Heading +y rotates the V: the left wing moves to -x.
+        let q1 = desired_position(1, 2, v2(0.0, 0.0), PI / 2.0, 0.8, a);
+        assert!((q1 - v2(-s, -s)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn wing_rules() {
+        let l = 2;
+        let sym = WingRule::Symmetric;
+        let rf = WingRule::Reference;
+        // Same side, and leader with everyone, under the symmetric rule.
+        assert!(sym.same_wing(0, 1, l) && sym.same_wing(3, 4, l));
+        assert!(sym.same_wing(2, 4, l) && sym.same_wing(4, 2, l) && sym.same_wing(2, 0, l));
+        assert!(!sym.same_wing(1, 3, l));
+        // Published rule: the leader sees only the left wing as same-wing.
+        assert!(rf.same_wing(2, 0, l) && rf.same_wing(2, 1, l));
+        assert!(!rf.same_wing(2, 3, l) && !rf.same_wing(2, 4, l));
+        assert!(rf.same_wing(3, 2, l) && rf.same_wing(4, 3, l) && rf.same_wing(1, 2, l));
+        assert!(!rf.same_wing(0, 4, l));
+    }
+}

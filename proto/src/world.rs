@@ -1,0 +1,400 @@
+//! Obstacles with true edges, their closest boundary points, and what a UAV can sense.
+
+use crate::geom::{TINY, Vec2, closest_on_segment, direction_or, v2};
+
+/// A closed polygon obstacle; the last vertex connects back to the first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Polygon {
+    vertices: Vec<Vec2>,
+    /// Counter-clockwise winding decides which side of an edge is outside.
+    ccw: bool,
+    bbox_min: Vec2,
+    bbox_max: Vec2,
+}
+
+/// Why a polygon cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolygonError {
+    #[error("a polygon needs at least 3 vertices, got {0}")]
+    TooFewVertices(usize),
+    #[error("vertex coordinates must be finite")]
+    NotFinite,
+    #[error("the polygon has zero area (its vertices are collinear or repeated)")]
+    ZeroArea,
+}
+
+impl Polygon {
+    pub fn new(vertices: Vec<Vec2>) -> Result<Self, PolygonError> {
+        if vertices.len() < 3 {
+            return Err(PolygonError::TooFewVertices(vertices.len()));
+        }
+        if vertices
+            .iter()
+            .any(|v| !v.x.is_finite() || !v.y.is_finite())
+        {
+            return Err(PolygonError::NotFinite);
+        }
+        let area2: f64 = (0..vertices.len())
+            .map(|k| {
+                let a = vertices[k];
+                let b = vertices[(k + 1) % vertices.len()];
+                a.x * b.y - b.x * a.y
+            })
+            .sum();
+        if area2.abs() <= TINY {
+            return Err(PolygonError::ZeroArea);
+        }
+        let mut bbox_min = vertices[0];
+        let mut bbox_max = vertices[0];
+        for v in &vertices {
+            bbox_min = bbox_min.inf(v);
+            bbox_max = bbox_max.sup(v);
+        }
+        Ok(Self {
+            vertices,
+            ccw: area2 > 0.0,
+            bbox_min,
+            bbox_max,
+        })
+    }
+
+    pub fn vertices(&self) -> &[Vec2] {
+        &self.vertices
+    }
+
+    fn edges(&self) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
+        let n = self.vertices.len();
+        (0..n).map(move |k| (self.vertices[k], self.vertices[(k + 1) % n]))
+    }
+
+    /// Even-odd rule; points exactly on an edge may fall either way (their distance is 0).
+    pub fn contains(&self, p: Vec2) -> bool {
+        if p.x < self.bbox_min.x
+            || p.x > self.bbox_max.x
+            || p.y < self.bbox_min.y
+            || p.y > self.bbox_max.y
+        {
+            return false;
+        }
+        let mut inside = false;
+        for (a, b) in self.edges() {
+            if (a.y > p.y) != (b.y > p.y) {
+                let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
+                if p.x < x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+
+    fn closest(&self, p: Vec2) -> Boundary {
+        let mut best = f64::INFINITY;
+        let mut point = self.vertices[0];
+        let mut edge_normal = v2(1.0, 0.0);
+        for (a, b) in self.edges() {
+            let c = closest_on_segment(p, a, b);
+            let d = (p - c).norm_squared();
+            if d < best {
+                best = d;
+                point = c;
+                let e = b - a;
+                let outward = if self.ccw {
+                    v2(e.y, -e.x)
+                } else {
+                    v2(-e.y, e.x)
+                };
+                edge_normal = direction_or(outward, v2(1.0, 0.0));
+            }
+        }
+        Boundary::from_closest(p, point, self.contains(p), edge_normal)
+    }
+
+    /// Distance from `p` to the bounding box: a cheap lower bound of the distance to the polygon.
+    fn bbox_distance(&self, p: Vec2) -> f64 {
+        let dx = (self.bbox_min.x - p.x).max(0.0).max(p.x - self.bbox_max.x);
+        let dy = (self.bbox_min.y - p.y).max(0.0).max(p.y - self.bbox_max.y);
+        (dx * dx + dy * dy).sqrt()
+    }
+}
+
+/// The closest boundary point of an obstacle, as seen from a UAV.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Boundary {
+    pub point: Vec2,
+    /// Unsigned distance from the UAV to `point`.
+    pub distance: f64,
+    pub inside: bool,
+    /// Unit vector pointing away from the obstacle at the UAV, defined even at distance 0.
+    pub outward: Vec2,
+}
+
+impl Boundary {
+    fn from_closest(p: Vec2, point: Vec2, inside: bool, surface_normal: Vec2) -> Self {
+        let diff = p - point;
+        let distance = diff.norm();
+        let away = direction_or(diff, surface_normal);
+        let outward = if inside && distance > TINY {
+            -away
+        } else {
+            away
+        };
+        Self {
+            point,
+            distance,
+            inside,
+            outward,
+        }
+    }
+
+    /// Distance to the boundary, negative inside the obstacle.
+    pub fn signed_distance(&self) -> f64 {
+        if self.inside {
+            -self.distance
+        } else {
+            self.distance
+        }
+    }
+}
+
+/// A static obstacle the formation must keep clear of.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Obstacle {
+    Polygon(Polygon),
+    Circle { center: Vec2, radius: f64 },
+}
+
+impl Obstacle {
+    pub fn closest(&self, p: Vec2) -> Boundary {
+        match self {
+            Obstacle::Polygon(poly) => poly.closest(p),
+            Obstacle::Circle { center, radius } => {
+                let dir = direction_or(p - center, v2(1.0, 0.0));
+                let point = center + dir * *radius;
+                let inside = (p - center).norm() < *radius;
+                Boundary::from_closest(p, point, inside, dir)
+            }
+        }
+    }
+
+    pub fn contains(&self, p: Vec2) -> bool {
+        match self {
+            Obstacle::Polygon(poly) => poly.contains(p),
+            Obstacle::Circle { center, radius } => (p - center).norm() < *radius,
+        }
+    }
+
+    /// A lower bound of the distance from `p` to the obstacle, cheap enough to cull far obstacles.
+    fn distance_lower_bound(&self, p: Vec2) -> f64 {
+        match self {
+            Obstacle::Polygon(poly) => poly.bbox_distance(p),
+            Obstacle::Circle { center, radius } => ((p - center).norm() - radius).max(0.0),
+        }
+    }
+}
+
+/// How a range gate compares: the paper's strict `<`, or the published code's `<=`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Gate {
+    #[default]
+    Strict,
+    Inclusive,
+}
+
+impl Gate {
+    #[inline]
+    pub fn admits(self, distance: f64, range: f64) -> bool {
+        match self {
+            Gate::Strict => distance < range,
+            Gate::Inclusive => distance <= range,
+        }
+    }
+}
+
+/// The static environment: obstacles and the area drawn in plots (its edges are not walls).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct World {
+    pub obstacles: Vec<Obstacle>,
+    pub bounds: Option<(Vec2, Vec2)>,
+}
+
+impl World {
+    pub fn new(obstacles: Vec<Obstacle>) -> Self {
+        Self {
+            obstacles,
+            bounds: None,
+        }
+    }
+
+    /// Calls `f` with the closest boundary point of every obstacle a UAV at `p` senses within `r_s`.
+    /// A UAV inside an obstacle always senses it.
+    pub fn for_each_sensed(&self, p: Vec2, r_s: f64, gate: Gate, mut f: impl FnMut(&Boundary)) {
+        for o in &self.obstacles {
+            if !gate.admits(o.distance_lower_bound(p), r_s) {
+                continue;
+            }
+            let b = o.closest(p);
+            if b.inside || gate.admits(b.distance, r_s) {
+                f(&b);
+            }
+        }
+    }
+
+    pub fn inside_any(&self, p: Vec2) -> bool {
+        self.obstacles.iter().any(|o| o.contains(p))
+    }
+
+    /// Signed distance to the nearest obstacle boundary (negative inside one); infinite without obstacles.
+    pub fn clearance(&self, p: Vec2) -> f64 {
+        self.obstacles
+            .iter()
+            .map(|o| o.closest(p).signed_distance())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// The published narrow-passage map, with the corridor width as a parameter.
+///
+/// At `width = 0.7` this is exactly the published pair of polygons: a funnel from 5 m wide at
+/// x = -10 into a corridor for x in [10, 15] centred on y = 3.5, then ramps opening out.
+pub fn narrow_passage(width: f64) -> Vec<Obstacle> {
+    let lo = 3.5 - width / 2.0;
+    let hi = 3.5 + width / 2.0;
+    let lower = [
+        (-10.0, 0.0),
+        (-10.0, 1.0),
+        (0.0, lo),
+        (15.0, lo),
+        (20.0, 0.0),
+    ];
+    let upper = [
+        (-10.0, 7.0),
+        (-10.0, 6.0),
+        (10.0, hi),
+        (15.0, hi),
+        (20.0, 7.0),
+    ];
+    [lower, upper]
+        .into_iter()
+        .map(|vs| {
+            let poly = Polygon::new(vs.iter().map(|&(x, y)| v2(x, y)).collect())
+                .expect("the narrow-passage polygons are valid for any width in (0, 5)");
+            Obstacle::Polygon(poly)
+        })
+        .collect()
+}
+
+/// The widest corridor for which [`narrow_passage`] keeps its shape.
+pub const NARROW_PASSAGE_MAX_WIDTH: f64 = 5.0;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square() -> Obstacle {
+        Obstacle::Polygon(
+            Polygon::new(vec![v2(0.0, 0.0), v2(2.0, 0.0), v2(2.0, 2.0), v2(0.0, 2.0)]).unwrap(),
+        )
+    }
+
+    #[test]
+    fn polygon_closest_point_outside_and_inside() {
+        let sq = square();
+        let b = sq.closest(v2(3.0, 1.0));
+        assert_eq!(b.point, v2(2.0, 1.0));
+        assert!((b.distance - 1.0).abs() < 1e-12);
+        assert!(!b.inside);
+        assert_eq!(b.outward, v2(1.0, 0.0));
+
+        let b = sq.closest(v2(1.0, 0.5));
+        assert!(b.inside);
+        assert_eq!(b.point, v2(1.0, 0.0));
+        assert!((b.distance - 0.5).abs() < 1e-12);
+        // Inside, "away" is towards the nearest edge and out of the polygon.
+        assert_eq!(b.outward, v2(0.0, -1.0));
+        assert!((b.signed_distance() + 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn polygon_on_boundary_uses_edge_normal_for_both_windings() {
+        let ccw = square();
+        let cw = Obstacle::Polygon(
+            Polygon::new(vec![v2(0.0, 0.0), v2(0.0, 2.0), v2(2.0, 2.0), v2(2.0, 0.0)]).unwrap(),
+        );
+        for o in [ccw, cw] {
+            let b = o.closest(v2(1.0, 2.0));
+            assert_eq!(b.distance, 0.0);
+            assert_eq!(b.outward, v2(0.0, 1.0));
+        }
+    }
+
+    #[test]
+    fn polygon_corner_is_closest_vertex() {
+        let b = square().closest(v2(3.0, 3.0));
+        assert_eq!(b.point, v2(2.0, 2.0));
+        assert!((b.distance - 2f64.sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn circle_closest_point() {
+        let c = Obstacle::Circle {
+            center: v2(0.0, 0.0),
+            radius: 1.0,
+        };
+        let b = c.closest(v2(3.0, 0.0));
+        assert_eq!(b.point, v2(1.0, 0.0));
+        assert!((b.distance - 2.0).abs() < 1e-12);
+        let b = c.closest(v2(0.0, 0.0));
+        assert!(b.inside);
+        assert!((b.distance - 1.0).abs() < 1e-12);
+        assert!((b.outward.norm() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn polygon_rejects_degenerate() {
+        assert_eq!(
+            Polygon::new(vec![v2(0.0, 0.0), v2(1.0, 0.0)]),
+            Err(PolygonError::TooFewVertices(2))
+        );
+        assert_eq!(
+            Polygon::new(vec![v2(0.0, 0.0), v2(1.0, 0.0), v2(2.0, 0.0)]),
+            Err(PolygonError::ZeroArea)
+        );
+        assert_eq!(
+            Polygon::new(vec![v2(0.0, f64::NAN), v2(1.0, 0.0), v2(2.0, 1.0)]),
+            Err(PolygonError::NotFinite)
+        );
+    }
+
+    #[test]
+    fn narrow_passage_matches_published_map() {
+        let w = World::new(narrow_passage(0.7));
+        // Corridor: 0.7 m wide between y = 3.15 and y = 3.85 for x in [10, 15].
+        assert!((w.clearance(v2(12.0, 3.5)) - 0.35).abs() < 1e-12);
+        assert!(w.inside_any(v2(12.0, 3.0)));
+        assert!(w.inside_any(v2(12.0, 4.0)));
+        // True edges: the exit ramp of the lower polygon runs from (15, 3.15) to (20, 0).
+        assert!(w.inside_any(v2(17.0, 1.0)));
+        assert!(!w.inside_any(v2(19.0, 3.0)));
+        // Start and goal are clear.
+        assert!(!w.inside_any(v2(-20.0, 3.5)));
+        assert!(!w.inside_any(v2(22.0, 3.5)));
+    }
+
+    #[test]
+    fn sensing_is_limited_to_range() {
+        let w = World::new(vec![square()]);
+        let mut seen = 0;
+        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Strict, |_| seen += 1);
+        assert_eq!(
+            seen, 0,
+            "exactly at r_s is not sensed under the strict gate"
+        );
+        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Inclusive, |_| seen += 1);
+        assert_eq!(seen, 1);
+        let mut seen = 0;
+        w.for_each_sensed(v2(1.0, 1.0), 0.1, Gate::Strict, |_| seen += 1);
+        assert_eq!(seen, 1, "a UAV inside an obstacle always senses it");
+    }
+}
