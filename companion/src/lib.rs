@@ -1,1 +1,7 @@
-//! Companion.
+//! The companion controller: offline simulation, run metrics and outputs, and (over MAVLink)
+//! flying the formation.
+
+pub mod metrics;
+pub mod output;
+pub mod sim;
+pub mod simulate;

@@ -40,6 +40,13 @@ impl UavState {
 /// pattern of the paper's "number of UAVs activating reconfiguration" figure.
 pub const ACTIVE_THRESHOLD: f64 = 1e-4;
 
+/// An unguarded singular term (infinite or NaN) counts as active.
+#[inline]
+fn is_active(term: Vec2) -> bool {
+    let n = term.norm();
+    n > ACTIVE_THRESHOLD || n.is_nan()
+}
+
 /// Each behaviour's contribution to one UAV's command, before the speed limit.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Terms {
@@ -65,7 +72,7 @@ impl Terms {
             ('c', self.collision),
             ('r', self.reconfiguration),
         ] {
-            if !(t.norm() <= ACTIVE_THRESHOLD) {
+            if is_active(t) {
                 s.push(c);
             }
         }
@@ -73,7 +80,7 @@ impl Terms {
     }
 
     pub fn reconfiguration_active(&self) -> bool {
-        !(self.reconfiguration.norm() <= ACTIVE_THRESHOLD)
+        is_active(self.reconfiguration)
     }
 }
 
@@ -269,8 +276,8 @@ mod tests {
                 assert!(!cmd.terms.reconfiguration_active(), "{i}: {:?}", cmd.terms);
             }
         }
-        // Leader: goal term clipped by v_max.
-        assert!((out[2].u - v2(2.0, 0.0)).norm() < 1e-9);
+        // Leader: goal term clipped to the default cruise limit, 1.5 m/s.
+        assert!((out[2].u - v2(1.5, 0.0)).norm() < 1e-9);
         assert_eq!(out[2].terms.formation, Vec2::zeros());
     }
 

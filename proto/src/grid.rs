@@ -106,6 +106,62 @@ pub fn neighbours_brute_force(positions: &[Vec2], i: usize, radius: f64, gate: G
         .collect()
 }
 
+/// Every pair `(i, j)`, `i < j`, closer than `radius` (strictly), in ascending order.
+///
+/// Collision detection in the simulator and in run metrics; a grid keeps it near O(n).
+pub fn pairs_within(positions: &[Vec2], radius: f64, out: &mut Vec<(usize, usize)>) {
+    out.clear();
+    if positions.len() <= BRUTE_FORCE_MAX {
+        for i in 0..positions.len() {
+            for j in i + 1..positions.len() {
+                if (positions[i] - positions[j]).norm() < radius {
+                    out.push((i, j));
+                }
+            }
+        }
+        return;
+    }
+    let mut grid = NeighbourGrid::new(radius);
+    grid.rebuild(positions);
+    let mut nb = Vec::new();
+    for i in 0..positions.len() {
+        grid.neighbours(positions, i, radius, Gate::Strict, &mut nb);
+        out.extend(nb.iter().filter(|&&j| j > i).map(|&j| (i, j)));
+    }
+}
+
+/// Smallest distance between any two points (infinite for fewer than two).
+pub fn min_pair_distance(positions: &[Vec2], hint_radius: f64) -> f64 {
+    let brute = |ps: &[Vec2]| {
+        let mut m = f64::INFINITY;
+        for i in 0..ps.len() {
+            for j in i + 1..ps.len() {
+                m = m.min((ps[i] - ps[j]).norm());
+            }
+        }
+        m
+    };
+    if positions.len() <= BRUTE_FORCE_MAX {
+        return brute(positions);
+    }
+    // The closest pair is usually within the hint (the sensing range): search the grid,
+    // and fall back to brute force only when no pair is that close.
+    let mut grid = NeighbourGrid::new(hint_radius);
+    grid.rebuild(positions);
+    let mut nb = Vec::new();
+    let mut m = f64::INFINITY;
+    for i in 0..positions.len() {
+        grid.neighbours(positions, i, hint_radius, Gate::Strict, &mut nb);
+        for &j in &nb {
+            m = m.min((positions[i] - positions[j]).norm());
+        }
+    }
+    if m.is_finite() { m } else { brute(positions) }
+}
+
+/// Below this many points a double loop beats building a grid.
+const BRUTE_FORCE_MAX: usize = 64;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,6 +183,34 @@ mod tests {
         assert_eq!(out, vec![1, 2]);
         g.neighbours(&ps, 0, 2.0, Gate::Strict, &mut out);
         assert!(out.is_empty());
+    }
+
+    #[test]
+    fn pairs_and_min_distance_agree_with_brute_force_for_large_n() {
+        let ps: Vec<Vec2> = (0..300)
+            .map(|k| {
+                v2(
+                    (k as f64 * 1.618).fract() * 40.0,
+                    (k as f64 * 2.718).fract() * 40.0,
+                )
+            })
+            .collect();
+        let mut pairs = Vec::new();
+        pairs_within(&ps, 0.5, &mut pairs);
+        let mut brute = Vec::new();
+        let mut m = f64::INFINITY;
+        for i in 0..ps.len() {
+            for j in i + 1..ps.len() {
+                let d = (ps[i] - ps[j]).norm();
+                m = m.min(d);
+                if d < 0.5 {
+                    brute.push((i, j));
+                }
+            }
+        }
+        assert_eq!(pairs, brute);
+        assert_eq!(min_pair_distance(&ps, 2.0), m);
+        assert_eq!(min_pair_distance(&ps, 1e-6), m);
     }
 
     proptest! {

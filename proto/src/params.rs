@@ -70,7 +70,8 @@ pub struct Profile {
     pub singularity_guards: bool,
     /// Smallest denominator distance (m) the guards allow.
     pub guard_distance: f64,
-    /// Norm limit of the goal term (m/s); none in the paper, 1.0 in the published code.
+    /// Norm limit of the goal term (m/s); none in the paper, 1.0 in the published code. The
+    /// default 1.5 keeps the leader below v_max so followers have speed left to close gaps.
     pub goal_speed_limit: Option<f64>,
     /// The goal term is zero within this distance of the goal (m); 0.1 in the published code.
     pub goal_deadband: f64,
@@ -88,7 +89,7 @@ impl Default for Profile {
             gate: Gate::Strict,
             singularity_guards: true,
             guard_distance: 0.01,
-            goal_speed_limit: None,
+            goal_speed_limit: Some(1.5),
             goal_deadband: 0.0,
             obstacle_gain_factor: 1.0,
         }

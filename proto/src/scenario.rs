@@ -337,7 +337,10 @@ impl Validator<'_> {
         if u.r_a >= u.r_s {
             return Err(self.err(
                 "uav.r_a",
-                format!("the alert radius must be smaller than the sensing radius: r_a < r_s (got {} >= {})", u.r_a, u.r_s),
+                format!(
+                    "the alert radius must be smaller than the sensing radius: r_a < r_s (got {} >= {})",
+                    u.r_a, u.r_s
+                ),
             ));
         }
         let pr = &file.profile;

@@ -1,0 +1,123 @@
+//! Run directories: trajectory.csv, metrics.csv and summary.json, written as the run goes so
+//! a run that stops early still leaves everything it saw.
+
+use crate::metrics::{MetricsAccumulator, StepMetrics, Summary};
+use anyhow::{Context, Result};
+use proto::controller::{Command, UavState};
+use proto::{Params, Vec2, World};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+pub const TRAJECTORY_CSV: &str = "trajectory.csv";
+pub const METRICS_CSV: &str = "metrics.csv";
+pub const SUMMARY_JSON: &str = "summary.json";
+
+/// Writes one run directory.
+pub struct RunWriter {
+    dir: PathBuf,
+    trajectory: BufWriter<File>,
+    metrics: BufWriter<File>,
+    acc: MetricsAccumulator,
+    params: Params,
+    goal: Vec2,
+}
+
+fn create(dir: &Path, name: &str) -> Result<BufWriter<File>> {
+    let path = dir.join(name);
+    let f = File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+    Ok(BufWriter::with_capacity(1 << 16, f))
+}
+
+impl RunWriter {
+    pub fn create(dir: &Path, params: &Params, goal: Vec2, start_window_s: f64) -> Result<Self> {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the output directory {}", dir.display()))?;
+        let mut trajectory = create(dir, TRAJECTORY_CSV)?;
+        writeln!(trajectory, "step,t,uav,x,y,vx,vy,heading,active")?;
+        let mut metrics = create(dir, METRICS_CSV)?;
+        writeln!(
+            metrics,
+            "step,t,formation_error,min_pair_distance,mean_consecutive_distance,order,reconfiguration_active"
+        )?;
+        Ok(Self {
+            dir: dir.to_owned(),
+            trajectory,
+            metrics,
+            acc: MetricsAccumulator::new(params, start_window_s),
+            params: *params,
+            goal,
+        })
+    }
+
+    /// Records the sample at `step`; `commands` are those that produced it (empty at the start).
+    pub fn record(
+        &mut self,
+        step: u64,
+        t: f64,
+        states: &[UavState],
+        commands: &[Command],
+        world: &World,
+    ) -> Result<StepMetrics> {
+        let reconf = commands
+            .iter()
+            .filter(|c| c.terms.reconfiguration_active())
+            .count();
+        let m = StepMetrics::compute(states, self.goal, &self.params, reconf);
+        for (i, s) in states.iter().enumerate() {
+            let active = commands
+                .get(i)
+                .map(|c| c.terms.active_letters())
+                .unwrap_or_default();
+            writeln!(
+                self.trajectory,
+                "{step},{t},{i},{},{},{},{},{},{active}",
+                s.p.x, s.p.y, s.v.x, s.v.y, s.heading
+            )?;
+        }
+        writeln!(
+            self.metrics,
+            "{step},{t},{},{},{},{},{}",
+            m.formation_error,
+            m.min_pair_distance,
+            m.mean_consecutive_distance,
+            m.order,
+            m.reconfiguration_active
+        )?;
+        self.acc.add(t, states, &m, world);
+        Ok(m)
+    }
+
+    /// Flushes the CSVs and writes summary.json.
+    #[allow(clippy::too_many_arguments)]
+    pub fn finish(
+        mut self,
+        scenario: &str,
+        seed: u64,
+        n: usize,
+        reached_goal: bool,
+        steps: u64,
+        dt: f64,
+        wall_time_s: f64,
+    ) -> Result<Summary> {
+        self.trajectory.flush()?;
+        self.metrics.flush()?;
+        let summary = self
+            .acc
+            .finish(scenario, seed, n, reached_goal, steps, dt, wall_time_s);
+        let path = self.dir.join(SUMMARY_JSON);
+        let json = serde_json::to_string_pretty(&summary)?;
+        std::fs::write(&path, json + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        Ok(summary)
+    }
+}
+
+/// Reads a run's summary.json.
+pub fn read_summary(dir: &Path) -> Result<Summary> {
+    let path = dir.join(SUMMARY_JSON);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a valid summary", path.display()))
+}

@@ -1,0 +1,52 @@
+//! `companion simulate`: one offline run written to a run directory.
+
+use crate::metrics::Summary;
+use crate::output::RunWriter;
+use crate::sim::Simulation;
+use anyhow::Result;
+use proto::Scenario;
+use std::path::Path;
+
+/// Runs `scenario` with `seed` and writes its run directory. `wall_time_s` is measured by the
+/// caller, who owns the clock.
+pub fn simulate_to_dir(
+    scenario: &Scenario,
+    seed: u64,
+    out: &Path,
+    clock: impl Fn() -> f64,
+) -> Result<Summary> {
+    let started = clock();
+    let mut sim = Simulation::new(scenario, seed)?;
+    let mut writer = RunWriter::create(
+        out,
+        &scenario.params,
+        scenario.goal,
+        scenario.run.start_window_s,
+    )?;
+    let mut failure = None;
+    let outcome = sim.run(|s| {
+        if failure.is_none()
+            && let Err(e) = writer.record(
+                s.step_index(),
+                s.time(),
+                s.states(),
+                s.commands(),
+                &scenario.world,
+            )
+        {
+            failure = Some(e);
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    writer.finish(
+        &scenario.name,
+        seed,
+        scenario.n,
+        outcome.reached_goal,
+        outcome.steps,
+        scenario.run.dt,
+        clock() - started,
+    )
+}
