@@ -3,6 +3,7 @@
 //! Everything here is pure: no IO, no clock reads. Time, when it matters, comes in as an
 //! argument, so the same code runs in real time, sped up, in lock-step and in tests.
 
+pub mod autopilot;
 pub mod behaviour;
 pub mod controller;
 pub mod frame;

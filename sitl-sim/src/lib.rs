@@ -1,1 +1,21 @@
-//! Simulated autopilots.
+//! Simulated PX4 and ArduPilot autopilots speaking MAVLink 2 over UDP.
+//!
+//! Layers, from pure to IO:
+//! - [`vehicle`]: one autopilot as a pure state machine (message or tick + `now` in,
+//!   messages + next deadline out). No clock, no socket.
+//! - [`faults`]: seeded link faults in sim time, pure.
+//! - [`fleet`]: all vehicles, their links, collision detection and the lock-step gate, pure.
+//! - [`driver`]: the thin tokio layer: UDP sockets, the clock (real, sped up or lock-step).
+//!
+//! [`Sim::spawn`] starts everything in-process; see `docs/sitl.md`.
+
+pub mod driver;
+pub mod faults;
+pub mod fleet;
+pub mod vehicle;
+pub mod wire;
+
+pub use driver::{PortMap, Sim, SimConfig, SimError, SimHandle, TimeMode, VehiclePorts};
+pub use faults::FaultSpec;
+pub use fleet::{CollisionEvent, CollisionKind, Summary};
+pub use vehicle::{GeoPoint, ModelParams, Stream, Vehicle, VehicleConfig};

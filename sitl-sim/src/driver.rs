@@ -1,0 +1,672 @@
+//! The thin tokio layer: UDP sockets, the clock, and control of a running simulation.
+//!
+//! Everything that decides anything lives in [`crate::fleet`] and below; this module only
+//! moves datagrams between sockets and the fleet and decides what "now" is:
+//! - real time, or sped up by K: sim time = K x wall time since start;
+//! - lock-step: sim time jumps from deadline to deadline as fast as the host allows, but
+//!   stops while a controlled vehicle waits for the set-point answering its latest
+//!   telemetry (see `docs/sitl.md`), with a wall-clock timeout.
+
+use crate::faults::FaultSpec;
+use crate::fleet::{Fleet, FleetConfig, Route, Summary};
+use crate::vehicle::{GeoPoint, ModelParams, VehicleConfig};
+use proto::autopilot::{Flavour, system_id};
+use proto::{Scenario, Vec2, World, v2};
+use std::fmt;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::UdpSocket;
+use tokio::sync::{mpsc, oneshot};
+use tokio::time::Instant;
+
+/// How sim time relates to wall time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TimeMode {
+    /// Sim time = `speedup` x wall time (1.0 is real time). Every rate and timeout of the
+    /// vehicles runs on sim time.
+    RealTime { speedup: f64 },
+    /// The clock advances only when no controlled vehicle waits for an answer to its
+    /// telemetry; `timeout` (wall) releases a wait; `pace` caps the speed (x real time).
+    Lockstep {
+        timeout: Duration,
+        pace: Option<f64>,
+    },
+}
+
+/// Where the vehicles send before anyone has talked to them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RemotePlan {
+    pub host: IpAddr,
+    pub base: u16,
+    pub stride: u16,
+    /// PX4 sends instances from 10 on all to 14549.
+    pub cap: Option<u16>,
+}
+
+/// Everything a simulation run needs. Start from [`SimConfig::new`] (the autopilot's own
+/// SITL port convention) or [`SimConfig::loopback`] (ephemeral ports, for tests and for
+/// running in-process), then change fields.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    pub flavour: Flavour,
+    /// One local origin (spawn point) per vehicle, in the formation frame; `len()` is N.
+    pub origins: Vec<Vec2>,
+    pub world: World,
+    /// Two vehicles closer than this collide (m).
+    pub r_a: f64,
+    /// Geographic position of the formation frame's origin; each vehicle's home is offset
+    /// from it by its spawn point.
+    pub home: GeoPoint,
+    pub model: ModelParams,
+    /// `None`: the flavour's default (PX4 3.5 s, ArduPilot 5 s).
+    pub boot_delay: Option<Duration>,
+    pub physics_dt: Duration,
+    pub bind_host: IpAddr,
+    /// First vehicle's port (vehicle i binds `bind_base + i * port_stride`); `None` binds
+    /// ephemeral ports.
+    pub bind_base: Option<u16>,
+    pub port_stride: u16,
+    pub remote: Option<RemotePlan>,
+    /// Put all vehicles behind this one port (0: ephemeral), told apart by system id.
+    pub shared_port: Option<u16>,
+    pub time: TimeMode,
+    /// Faults for all links, then per-vehicle overrides.
+    pub faults: FaultSpec,
+    pub vehicle_faults: Vec<(usize, FaultSpec)>,
+    pub seed: u64,
+    /// Stop by itself at this sim time.
+    pub stop_at: Option<Duration>,
+}
+
+impl SimConfig {
+    /// N vehicles 2 m apart along the east axis, on the autopilot's SITL ports: PX4 binds
+    /// 14580+i and sends to 14540+i (14549 from instance 10 on); ArduPilot sends to
+    /// 14550+10i from an ephemeral port.
+    pub fn new(flavour: Flavour, n: usize) -> Self {
+        let (bind_base, port_stride, remote) = match flavour {
+            Flavour::Px4 => (
+                Some(14580),
+                1,
+                Some(RemotePlan {
+                    host: IpAddr::V4(Ipv4Addr::LOCALHOST),
+                    base: 14540,
+                    stride: 1,
+                    cap: Some(14549),
+                }),
+            ),
+            Flavour::ArduPilot => (
+                None,
+                10,
+                Some(RemotePlan {
+                    host: IpAddr::V4(Ipv4Addr::LOCALHOST),
+                    base: 14550,
+                    stride: 10,
+                    cap: None,
+                }),
+            ),
+        };
+        Self {
+            flavour,
+            origins: (0..n).map(|i| v2(0.0, 2.0 * i as f64)).collect(),
+            world: World::new(vec![]),
+            r_a: 0.3,
+            home: match flavour {
+                Flavour::Px4 => GeoPoint::PX4_DEFAULT,
+                Flavour::ArduPilot => GeoPoint::ARDUPILOT_DEFAULT,
+            },
+            model: ModelParams::default(),
+            boot_delay: None,
+            physics_dt: Duration::from_micros(2500),
+            bind_host: IpAddr::V4(Ipv4Addr::LOCALHOST),
+            bind_base,
+            port_stride,
+            remote,
+            shared_port: None,
+            time: TimeMode::RealTime { speedup: 1.0 },
+            faults: FaultSpec::default(),
+            vehicle_faults: vec![],
+            seed: 1,
+            stop_at: None,
+        }
+    }
+
+    /// Like [`SimConfig::new`] but on ephemeral loopback ports and with no default remote:
+    /// vehicles stay silent until a client talks to them, so parallel runs cannot cross.
+    pub fn loopback(flavour: Flavour, n: usize) -> Self {
+        Self {
+            bind_base: None,
+            remote: None,
+            ..Self::new(flavour, n)
+        }
+    }
+
+    /// N, spawn points, obstacles and r_a from a scenario (start positions sampled with the
+    /// scenario's seed when it lists none).
+    pub fn from_scenario(flavour: Flavour, s: &Scenario) -> Result<Self, SimError> {
+        let origins = match &s.start_positions {
+            Some(p) => p.clone(),
+            None => proto::start::sample_start(
+                s.n,
+                s.start_center,
+                s.start_spread,
+                s.params.r_a,
+                &s.world,
+                s.run.seed,
+            )
+            .map_err(|e| SimError::Config(e.to_string()))?,
+        };
+        Ok(Self {
+            origins,
+            world: s.world.clone(),
+            r_a: s.params.r_a,
+            seed: s.run.seed,
+            ..Self::new(flavour, s.n)
+        })
+    }
+
+    fn validate(&self) -> Result<(), SimError> {
+        let n = self.origins.len();
+        if n == 0 || n > 254 {
+            return Err(SimError::Config(format!(
+                "need 1..=254 vehicles (system ids 1..=254), got {n}"
+            )));
+        }
+        for (k, f) in std::iter::once(&self.faults).chain(self.vehicle_faults.iter().map(|(_, f)| f)).enumerate() {
+            f.validate().map_err(|e| SimError::Config(format!("faults #{k}: {e}")))?;
+        }
+        if let Some((i, _)) = self.vehicle_faults.iter().find(|(i, _)| *i >= n) {
+            return Err(SimError::Config(format!("faults name vehicle {i}, but there are {n}")));
+        }
+        match self.time {
+            TimeMode::RealTime { speedup } if !(speedup.is_finite() && speedup > 0.0) => {
+                return Err(SimError::Config(format!("speedup must be > 0 (got {speedup})")));
+            }
+            TimeMode::Lockstep { pace: Some(p), .. } if !(p > 0.0) => {
+                return Err(SimError::Config(format!("lock-step pace must be > 0 (got {p})")));
+            }
+            _ => {}
+        }
+        if self.physics_dt.is_zero() {
+            return Err(SimError::Config("physics step must be > 0".into()));
+        }
+        Ok(())
+    }
+
+    fn bind_addr(&self, i: usize) -> SocketAddr {
+        let port = match self.bind_base {
+            Some(b) => b.saturating_add(self.port_stride.saturating_mul(i as u16)),
+            None => 0,
+        };
+        SocketAddr::new(self.bind_host, port)
+    }
+
+    fn remote_addr(&self, i: usize) -> Option<SocketAddr> {
+        self.remote.map(|r| {
+            let mut p = r.base.saturating_add(r.stride.saturating_mul(i as u16));
+            if let Some(c) = r.cap {
+                p = p.min(c);
+            }
+            SocketAddr::new(r.host, p)
+        })
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("cannot bind {what} to {addr}: {source} (is another SITL or client using the port?)")]
+    Bind {
+        what: String,
+        addr: SocketAddr,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+}
+
+/// One vehicle's addresses.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct VehiclePorts {
+    pub index: usize,
+    pub system_id: u8,
+    /// Where the vehicle listens (the shared port when there is one).
+    pub local: SocketAddr,
+    /// Where it sends until someone talks to it.
+    pub remote: Option<SocketAddr>,
+}
+
+/// The bound port map, printed at start.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct PortMap {
+    pub flavour: String,
+    pub shared: Option<SocketAddr>,
+    pub vehicles: Vec<VehiclePorts>,
+}
+
+impl fmt::Display for PortMap {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "sitl-sim {} vehicles, flavour {}", self.vehicles.len(), self.flavour)?;
+        if let Some(s) = self.shared {
+            writeln!(f, "  shared port {s} (vehicles told apart by system id)")?;
+        }
+        for v in &self.vehicles {
+            writeln!(
+                f,
+                "  vehicle {:3}  sysid {:3}  listens {}  sends to {}",
+                v.index,
+                v.system_id,
+                v.local,
+                v.remote.map_or("(the first peer)".to_string(), |r| r.to_string())
+            )?;
+        }
+        Ok(())
+    }
+}
+
+enum Ctrl {
+    Stop,
+    Kill(usize),
+    Faults(Option<usize>, FaultSpec),
+    Now(oneshot::Sender<Duration>),
+}
+
+/// Entry point for running the simulator in-process.
+pub struct Sim;
+
+impl Sim {
+    /// Binds every socket, then runs the simulation on the current tokio runtime until
+    /// [`SimHandle::stop`] (or `stop_at`). Fails when a port is taken.
+    pub async fn spawn(cfg: SimConfig) -> Result<SimHandle, SimError> {
+        cfg.validate()?;
+        let n = cfg.origins.len();
+        let mut sockets: Vec<Arc<UdpSocket>> = Vec::new();
+        let mut vehicles = Vec::new();
+        let shared = match cfg.shared_port {
+            Some(p) => {
+                let addr = SocketAddr::new(cfg.bind_host, p);
+                let s = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind {
+                    what: "the shared port".into(),
+                    addr,
+                    source,
+                })?;
+                Some(Arc::new(s))
+            }
+            None => None,
+        };
+        for i in 0..n {
+            let local = match &shared {
+                Some(s) => s.local_addr().expect("bound socket has an address"),
+                None => {
+                    let addr = cfg.bind_addr(i);
+                    let s = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind {
+                        what: format!("vehicle {i}"),
+                        addr,
+                        source,
+                    })?;
+                    let a = s.local_addr().expect("bound socket has an address");
+                    sockets.push(Arc::new(s));
+                    a
+                }
+            };
+            vehicles.push(VehiclePorts {
+                index: i,
+                system_id: system_id(i),
+                local,
+                remote: cfg.remote_addr(i),
+            });
+        }
+        let ports = PortMap {
+            flavour: cfg.flavour.to_string(),
+            shared: shared.as_ref().map(|s| s.local_addr().expect("bound")),
+            vehicles,
+        };
+
+        let mut vcfgs = Vec::new();
+        let mut faults = vec![cfg.faults.clone(); n];
+        for (i, f) in &cfg.vehicle_faults {
+            faults[*i] = f.clone();
+        }
+        for (i, o) in cfg.origins.iter().enumerate() {
+            let mut v = VehicleConfig::new(cfg.flavour, system_id(i));
+            v.home = cfg.home.offset(o.x, o.y);
+            v.model = cfg.model;
+            v.physics_dt = cfg.physics_dt;
+            if let Some(b) = cfg.boot_delay {
+                v.boot_delay = b;
+            }
+            vcfgs.push(v);
+        }
+        let fleet = Fleet::new(FleetConfig {
+            vehicles: vcfgs,
+            origins: cfg.origins.clone(),
+            faults,
+            world: cfg.world.clone(),
+            r_a: cfg.r_a,
+            seed: cfg.seed,
+        });
+
+        let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
+        let mut readers = Vec::new();
+        match &shared {
+            Some(s) => readers.push(tokio::spawn(read_loop(s.clone(), Route::Shared, data_tx.clone()))),
+            None => {
+                for (i, s) in sockets.iter().enumerate() {
+                    readers.push(tokio::spawn(read_loop(s.clone(), Route::Vehicle(i), data_tx.clone())));
+                }
+            }
+        }
+        drop(data_tx);
+        let (ctrl_tx, ctrl_rx) = mpsc::unbounded_channel();
+        let remotes = ports.vehicles.iter().map(|v| v.remote).collect();
+        let driver = Driver {
+            fleet,
+            sockets,
+            shared,
+            peers: remotes,
+            time: cfg.time,
+            stop_at: cfg.stop_at,
+            unsent: 0,
+        };
+        let task = tokio::spawn(async move {
+            let s = driver.run(data_rx, ctrl_rx).await;
+            for r in readers {
+                r.abort();
+            }
+            s
+        });
+        Ok(SimHandle {
+            ports,
+            ctrl: ctrl_tx,
+            task,
+        })
+    }
+}
+
+/// A running simulation.
+pub struct SimHandle {
+    ports: PortMap,
+    ctrl: mpsc::UnboundedSender<Ctrl>,
+    task: tokio::task::JoinHandle<Summary>,
+}
+
+impl SimHandle {
+    pub fn ports(&self) -> &PortMap {
+        &self.ports
+    }
+
+    /// Vehicle `i` dies now: all its traffic stops.
+    pub fn kill(&self, i: usize) {
+        let _ = self.ctrl.send(Ctrl::Kill(i));
+    }
+
+    /// Replaces the link faults of vehicle `i` (all vehicles when `None`) from now on.
+    pub fn set_faults(&self, i: Option<usize>, spec: FaultSpec) {
+        let _ = self.ctrl.send(Ctrl::Faults(i, spec));
+    }
+
+    /// Current sim time.
+    pub async fn sim_time(&self) -> Option<Duration> {
+        let (tx, rx) = oneshot::channel();
+        self.ctrl.send(Ctrl::Now(tx)).ok()?;
+        rx.await.ok()
+    }
+
+    /// Stops the run and returns its summary (collisions, counters).
+    pub async fn stop(self) -> Summary {
+        let _ = self.ctrl.send(Ctrl::Stop);
+        self.wait().await
+    }
+
+    /// Waits for the run to end by itself (`stop_at`) and returns its summary.
+    pub async fn wait(self) -> Summary {
+        match self.task.await {
+            Ok(s) => s,
+            Err(e) => std::panic::resume_unwind(e.into_panic()),
+        }
+    }
+}
+
+struct Datagram {
+    route: Route,
+    from: SocketAddr,
+    bytes: Vec<u8>,
+}
+
+async fn read_loop(sock: Arc<UdpSocket>, route: Route, tx: mpsc::Sender<Datagram>) {
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        match sock.recv_from(&mut buf).await {
+            Ok((len, from)) => {
+                let d = Datagram {
+                    route,
+                    from,
+                    bytes: buf[..len].to_vec(),
+                };
+                if tx.send(d).await.is_err() {
+                    return;
+                }
+            }
+            Err(e) => {
+                // ICMP port-unreachable from an earlier send shows up here on some hosts;
+                // it says nothing about this socket, so keep reading, but do not spin.
+                tracing::debug!(error = %e, "recv_from failed");
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        }
+    }
+}
+
+struct Driver {
+    fleet: Fleet,
+    sockets: Vec<Arc<UdpSocket>>,
+    shared: Option<Arc<UdpSocket>>,
+    /// Where each vehicle sends: the last address that talked to it, else its remote.
+    peers: Vec<Option<SocketAddr>>,
+    time: TimeMode,
+    stop_at: Option<Duration>,
+    unsent: u64,
+}
+
+impl Driver {
+    fn ingest(&mut self, d: Datagram) {
+        let peers = &mut self.peers;
+        self.fleet.on_datagram(d.route, &d.bytes, |i| peers[i] = Some(d.from));
+    }
+
+    fn flush(&mut self) {
+        while let Some((i, bytes)) = self.fleet.poll_transmit() {
+            let Some(to) = self.peers[i] else {
+                self.unsent += 1;
+                continue;
+            };
+            let sock = match &self.shared {
+                Some(s) => s,
+                None => &self.sockets[i],
+            };
+            if let Err(e) = sock.try_send_to(&bytes, to) {
+                self.unsent += 1;
+                tracing::debug!(vehicle = i, error = %e, "send failed");
+            }
+        }
+    }
+
+    /// Returns false when the run must end.
+    fn control(&mut self, c: Option<Ctrl>) -> bool {
+        match c {
+            None | Some(Ctrl::Stop) => false,
+            Some(Ctrl::Kill(i)) => {
+                self.fleet.kill(i);
+                true
+            }
+            Some(Ctrl::Faults(i, f)) => {
+                self.fleet.set_faults(i, f);
+                true
+            }
+            Some(Ctrl::Now(tx)) => {
+                let _ = tx.send(self.fleet.now());
+                true
+            }
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.stop_at.is_some_and(|s| self.fleet.now() >= s)
+    }
+
+    async fn run(
+        mut self,
+        mut data: mpsc::Receiver<Datagram>,
+        mut ctrl: mpsc::UnboundedReceiver<Ctrl>,
+    ) -> Summary {
+        match self.time {
+            TimeMode::RealTime { speedup } => self.run_realtime(speedup, &mut data, &mut ctrl).await,
+            TimeMode::Lockstep { timeout, pace } => {
+                self.run_lockstep(timeout, pace, &mut data, &mut ctrl).await
+            }
+        }
+        if self.unsent > 0 {
+            tracing::debug!(unsent = self.unsent, "datagrams not sent (no peer yet, or send error)");
+        }
+        self.fleet.summary()
+    }
+
+    async fn run_realtime(
+        &mut self,
+        k: f64,
+        data: &mut mpsc::Receiver<Datagram>,
+        ctrl: &mut mpsc::UnboundedReceiver<Ctrl>,
+    ) {
+        let start = Instant::now();
+        let sim_now = |fleet: &Fleet| start.elapsed().mul_f64(k).max(fleet.now());
+        loop {
+            self.flush();
+            if self.finished() {
+                return;
+            }
+            let mut next = self.fleet.poll_timeout();
+            if let Some(s) = self.stop_at {
+                next = next.min(s);
+            }
+            // Far-future deadlines (nothing scheduled) are capped so the arithmetic stays sane.
+            let wall = start + next.min(Duration::from_secs(86_400 * 365)).div_f64(k);
+            tokio::select! {
+                biased;
+                c = ctrl.recv() => {
+                    let now = sim_now(&self.fleet);
+                    self.fleet.advance(now);
+                    if !self.control(c) {
+                        return;
+                    }
+                }
+                d = data.recv() => {
+                    let Some(d) = d else { return };
+                    let now = sim_now(&self.fleet);
+                    self.fleet.advance(now);
+                    self.ingest(d);
+                    while let Ok(d) = data.try_recv() {
+                        self.ingest(d);
+                    }
+                    self.fleet.advance(now);
+                }
+                _ = tokio::time::sleep_until(wall) => {
+                    let now = next.max(self.fleet.now());
+                    self.fleet.advance(now);
+                }
+            }
+        }
+    }
+
+    async fn run_lockstep(
+        &mut self,
+        timeout: Duration,
+        pace: Option<f64>,
+        data: &mut mpsc::Receiver<Datagram>,
+        ctrl: &mut mpsc::UnboundedReceiver<Ctrl>,
+    ) {
+        let start = Instant::now();
+        let mut wait_began: Option<Instant> = None;
+        let mut spins = 0u32;
+        // The clock starts when every vehicle has heard from a client (or after a while), so
+        // that a client's first messages land at t = 0 however long it took to start.
+        let heard_all = |d: &Self| d.peers.iter().all(|p| p.is_some());
+        let start_deadline = start + timeout.saturating_mul(20).max(Duration::from_secs(5));
+        self.fleet.advance(Duration::ZERO);
+        let mut pending_peers: Vec<Option<SocketAddr>> = self.peers.clone();
+        // Remotes count as "not heard yet": forget them while waiting for clients.
+        let heard: Vec<bool> = vec![false; self.peers.len()];
+        let mut heard = heard;
+        while !heard.iter().all(|h| *h) && Instant::now() < start_deadline {
+            self.flush();
+            tokio::select! {
+                biased;
+                c = ctrl.recv() => if !self.control(c) { return },
+                d = data.recv() => {
+                    let Some(d) = d else { return };
+                    let from = d.from;
+                    let mut hit = vec![];
+                    self.fleet.on_datagram(d.route, &d.bytes, |i| hit.push(i));
+                    for i in hit {
+                        heard[i] = true;
+                        pending_peers[i] = Some(from);
+                    }
+                    self.peers = pending_peers.clone();
+                }
+                _ = tokio::time::sleep_until(start_deadline) => {}
+            }
+        }
+        let _ = heard_all;
+        loop {
+            self.flush();
+            if self.finished() {
+                return;
+            }
+            while let Ok(d) = data.try_recv() {
+                self.ingest(d);
+            }
+            while let Ok(c) = ctrl.try_recv() {
+                if !self.control(Some(c)) {
+                    return;
+                }
+            }
+            if self.fleet.lockstep_waiting() {
+                let began = *wait_began.get_or_insert_with(Instant::now);
+                tokio::select! {
+                    biased;
+                    c = ctrl.recv() => if !self.control(c) { return },
+                    d = data.recv() => {
+                        let Some(d) = d else { return };
+                        self.ingest(d);
+                    }
+                    _ = tokio::time::sleep_until(began + timeout) => {
+                        self.fleet.lockstep_timeout();
+                    }
+                }
+                continue;
+            }
+            wait_began = None;
+            let mut next = self.fleet.poll_timeout();
+            if let Some(s) = self.stop_at {
+                next = next.min(s);
+            }
+            if let Some(p) = pace {
+                let wall = start + next.min(Duration::from_secs(86_400 * 365)).div_f64(p);
+                if wall > Instant::now() {
+                    tokio::select! {
+                        biased;
+                        c = ctrl.recv() => { if !self.control(c) { return } continue; }
+                        d = data.recv() => { let Some(d) = d else { return }; self.ingest(d); continue; }
+                        _ = tokio::time::sleep_until(wall) => {}
+                    }
+                }
+            }
+            self.fleet.advance(next);
+            self.fleet.count_lockstep_step();
+            spins += 1;
+            if spins % 32 == 0 {
+                // Let the socket readers run on a single-threaded runtime.
+                tokio::task::yield_now().await;
+            }
+        }
+    }
+}

@@ -1,0 +1,535 @@
+//! All vehicles of a run, their links, collision detection and the lock-step gate. Pure:
+//! the driver hands in datagrams and sim times and takes datagrams out.
+
+use crate::faults::{FaultPipe, FaultSpec, FaultStats};
+use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
+use crate::wire::{self, WireStats};
+use mavlink::{MavHeader, Message};
+use mavlink::dialects::ardupilotmega::MavMessage;
+use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
+use proto::{Vec2, World, v2};
+use std::collections::VecDeque;
+use std::time::Duration;
+
+/// How often the fleet looks for collisions (sim time).
+pub const COLLISION_PERIOD: Duration = Duration::from_millis(10);
+/// Lock-step: consecutive unanswered telemetry samples after which a vehicle that only
+/// opted in by echoing (not in OFFBOARD/GUIDED) stops holding the clock.
+const OPT_OUT_AFTER_TIMEOUTS: u32 = 3;
+
+/// Where a datagram came in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Route {
+    /// On vehicle `i`'s own port: frames for other system ids are ignored.
+    Vehicle(usize),
+    /// On the shared port: frames go to the vehicle their target system names; frames
+    /// without a target (heartbeats) go to every vehicle.
+    Shared,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum CollisionKind {
+    /// A vehicle inside an obstacle.
+    Obstacle { vehicle: usize },
+    /// Two vehicles closer than r_a.
+    Pair { a: usize, b: usize },
+}
+
+/// One collision, from the sample it began to the sample it ended.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct CollisionEvent {
+    #[serde(flatten)]
+    pub kind: CollisionKind,
+    /// Sim time (s) of the first colliding sample.
+    pub start_s: f64,
+    /// Sim time (s) of the last colliding sample (equal to start for a one-sample touch).
+    pub end_s: f64,
+    /// Smallest pair distance (pairs) or most negative clearance (obstacles) seen, in m.
+    pub worst_m: f64,
+}
+
+/// Per-vehicle counters.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct VehicleSummary {
+    pub index: usize,
+    pub system_id: u8,
+    pub dead: bool,
+    pub final_position_formation: [f64; 3],
+    pub vehicle: VehicleStats,
+    pub wire: WireStats,
+    pub inbound_faults: FaultStats,
+    pub outbound_faults: FaultStats,
+    pub lockstep_timeouts: u64,
+    /// Frames whose target system was another vehicle (ignored).
+    pub frames_for_others: u64,
+}
+
+/// What a run leaves behind: written as JSON by the binary, returned by `SimHandle::stop`.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Summary {
+    pub sim_time_s: f64,
+    pub collisions: Vec<CollisionEvent>,
+    pub collision_count: usize,
+    /// Smallest 3D distance between two vehicles over the run (m).
+    pub min_pair_distance_m: f64,
+    /// Smallest obstacle clearance of any vehicle over the run (m; negative means inside).
+    pub min_obstacle_clearance_m: f64,
+    pub r_a: f64,
+    pub lockstep_steps: u64,
+    pub lockstep_timeouts: u64,
+    /// Datagrams on the shared port whose frames named no vehicle of this run.
+    pub unroutable: u64,
+    pub vehicles: Vec<VehicleSummary>,
+}
+
+#[derive(Debug)]
+struct LockState {
+    /// time_boot_ms of the last LOCAL_POSITION_NED that left (after faults).
+    last_telemetry_ms: Option<u32>,
+    /// time_boot_ms carried by the last set-point that arrived on the wire (before faults).
+    last_echo_ms: Option<u32>,
+    /// The client echoes: it takes part in lock-step even outside OFFBOARD/GUIDED.
+    opted_in: bool,
+    consecutive_timeouts: u32,
+    timeouts: u64,
+}
+
+#[derive(Debug)]
+struct Member {
+    v: Vehicle,
+    origin: Vec2,
+    inbound: FaultPipe<(MavHeader, MavMessage)>,
+    outbound: FaultPipe<(Option<u32>, Vec<u8>)>,
+    die_at: Option<Duration>,
+    dead: bool,
+    seq: u8,
+    wire: WireStats,
+    lock: LockState,
+    frames_for_others: u64,
+}
+
+#[derive(Debug, Default)]
+struct Monitor {
+    events: Vec<CollisionEvent>,
+    /// Index into `events` of the ongoing event per pair (row-major a < b) and per vehicle.
+    open_pairs: rustc_hash::FxHashMap<(usize, usize), usize>,
+    open_obstacles: rustc_hash::FxHashMap<usize, usize>,
+    min_pair: f64,
+    min_clearance: f64,
+}
+
+/// The whole simulated fleet.
+#[derive(Debug)]
+pub struct Fleet {
+    members: Vec<Member>,
+    world: World,
+    r_a: f64,
+    now: Duration,
+    next_check: Duration,
+    monitor: Monitor,
+    out: VecDeque<(usize, Vec<u8>)>,
+    lockstep_steps: u64,
+    unroutable: u64,
+}
+
+/// What makes a fleet: one entry per vehicle.
+#[derive(Clone, Debug)]
+pub struct FleetConfig {
+    pub vehicles: Vec<VehicleConfig>,
+    /// Each vehicle's local origin (spawn point) in the formation frame.
+    pub origins: Vec<Vec2>,
+    pub faults: Vec<FaultSpec>,
+    pub world: World,
+    pub r_a: f64,
+    pub seed: u64,
+}
+
+impl Fleet {
+    pub fn new(cfg: FleetConfig) -> Self {
+        assert_eq!(cfg.vehicles.len(), cfg.origins.len());
+        assert_eq!(cfg.vehicles.len(), cfg.faults.len());
+        let members = cfg
+            .vehicles
+            .into_iter()
+            .zip(cfg.origins)
+            .zip(cfg.faults)
+            .enumerate()
+            .map(|(i, ((vc, origin), f))| Member {
+                v: Vehicle::new(vc),
+                origin,
+                inbound: FaultPipe::new(f.clone(), cfg.seed, 2 * i as u64),
+                outbound: FaultPipe::new(f.clone(), cfg.seed, 2 * i as u64 + 1),
+                die_at: f.die_at,
+                dead: false,
+                seq: 0,
+                wire: WireStats::default(),
+                lock: LockState {
+                    last_telemetry_ms: None,
+                    last_echo_ms: None,
+                    opted_in: false,
+                    consecutive_timeouts: 0,
+                    timeouts: 0,
+                },
+                frames_for_others: 0,
+            })
+            .collect();
+        Self {
+            members,
+            world: cfg.world,
+            r_a: cfg.r_a,
+            now: Duration::ZERO,
+            next_check: Duration::ZERO,
+            monitor: Monitor {
+                min_pair: f64::INFINITY,
+                min_clearance: f64::INFINITY,
+                ..Default::default()
+            },
+            out: VecDeque::new(),
+            lockstep_steps: 0,
+            unroutable: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.members.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.members.is_empty()
+    }
+
+    pub fn now(&self) -> Duration {
+        self.now
+    }
+
+    pub fn vehicle(&self, i: usize) -> &Vehicle {
+        &self.members[i].v
+    }
+
+    pub fn is_dead(&self, i: usize) -> bool {
+        self.members[i].dead
+    }
+
+    /// Position of vehicle `i` in the formation frame: (x, y, height).
+    pub fn formation_position(&self, i: usize) -> [f64; 3] {
+        let m = &self.members[i];
+        let s = m.v.snapshot();
+        let (p, h) = proto::frame::ned_to_formation(s.pos_ned, m.origin);
+        [p.x, p.y, h]
+    }
+
+    /// Kills vehicle `i` now: all its traffic stops.
+    pub fn kill(&mut self, i: usize) {
+        let now = self.now;
+        if let Some(m) = self.members.get_mut(i) {
+            m.die_at = Some(m.die_at.map_or(now, |d| d.min(now)));
+        }
+        self.apply_deaths();
+    }
+
+    /// Replaces the link faults of vehicle `i` (or all when `None`).
+    pub fn set_faults(&mut self, i: Option<usize>, spec: FaultSpec) {
+        for (k, m) in self.members.iter_mut().enumerate() {
+            if i.is_none_or(|i| i == k) {
+                m.inbound.set_spec(spec.clone());
+                m.outbound.set_spec(spec.clone());
+                if spec.die_at.is_some() {
+                    m.die_at = spec.die_at;
+                }
+            }
+        }
+    }
+
+    fn apply_deaths(&mut self) {
+        for (i, m) in self.members.iter_mut().enumerate() {
+            if !m.dead && m.die_at.is_some_and(|d| d <= self.now) {
+                m.dead = true;
+                m.inbound.clear();
+                m.outbound.clear();
+                tracing::warn!(vehicle = i, t = self.now.as_secs_f64(), "vehicle died: all traffic stops");
+            }
+        }
+    }
+
+    /// A datagram arrived at sim time `now` (which must not be before the last `advance`).
+    /// `routed(i)` is called for each vehicle that got at least one good frame, so the
+    /// driver can answer the address that talks to it.
+    pub fn on_datagram(&mut self, route: Route, bytes: &[u8], mut routed: impl FnMut(usize)) {
+        let now = self.now;
+        let n = self.members.len();
+        let mut stats = WireStats::default();
+        let mut hit = [false; 256];
+        let members = &mut self.members;
+        let mut unroutable = 0u64;
+        wire::parse_datagram(bytes, &mut stats, |h, msg| {
+            let target = msg.target_system_id();
+            let dests: Box<dyn Iterator<Item = usize>> = match (route, target) {
+                (Route::Vehicle(i), _) => Box::new(std::iter::once(i)),
+                (Route::Shared, Some(0) | None) => Box::new(0..n),
+                (Route::Shared, Some(t)) => {
+                    match members.iter().position(|m| m.v.config().system_id == t) {
+                        Some(i) => Box::new(std::iter::once(i)),
+                        None => {
+                            unroutable += 1;
+                            Box::new(std::iter::empty())
+                        }
+                    }
+                }
+            };
+            for i in dests {
+                let m = &mut members[i];
+                if m.dead {
+                    continue;
+                }
+                if let Some(t) = target {
+                    if t != 0 && t != m.v.config().system_id {
+                        m.frames_for_others += 1;
+                        continue;
+                    }
+                }
+                if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = &msg {
+                    if sp.target_system == m.v.config().system_id {
+                        // The lock-step gate looks at the wire, before link faults: a lost
+                        // answer must not stall the clock (docs/sitl.md).
+                        m.lock.last_echo_ms = Some(m.lock.last_echo_ms.map_or(sp.time_boot_ms, |e| e.max(sp.time_boot_ms)));
+                        m.lock.opted_in = true;
+                        m.lock.consecutive_timeouts = 0;
+                    }
+                }
+                hit[i.min(255)] = true;
+                m.inbound.push(now, (h, msg.clone()));
+            }
+        });
+        self.unroutable += unroutable;
+        match route {
+            Route::Vehicle(i) => self.members[i].wire.add(&stats),
+            // Errors on the shared port are booked on the first vehicle.
+            Route::Shared => self.members[0].wire.add(&stats),
+        }
+        for (i, h) in hit.iter().enumerate().take(n) {
+            if *h {
+                routed(i);
+            }
+        }
+    }
+
+    /// Advances the fleet to sim time `now`: collision checks, deliveries, vehicle ticks.
+    pub fn advance(&mut self, now: Duration) {
+        debug_assert!(now >= self.now);
+        self.now = now.max(self.now);
+        self.apply_deaths();
+        while self.next_check <= self.now {
+            let t = self.next_check;
+            for m in self.members.iter_mut().filter(|m| !m.dead) {
+                m.v.advance_physics(t);
+            }
+            self.check_collisions(t);
+            self.next_check += COLLISION_PERIOD;
+        }
+        let now = self.now;
+        for (i, m) in self.members.iter_mut().enumerate() {
+            if m.dead {
+                continue;
+            }
+            while let Some((h, msg)) = m.inbound.pop_due(now) {
+                m.v.handle_message(now, h, &msg);
+            }
+            if m.v.poll_timeout() <= now {
+                m.v.handle_timeout(now);
+            }
+            while let Some(msg) = m.v.poll_transmit() {
+                let header = MavHeader {
+                    system_id: u32::from(m.v.config().system_id),
+                    component_id: AUTOPILOT_COMPONENT,
+                    sequence: m.seq,
+                };
+                m.seq = m.seq.wrapping_add(1);
+                let lpn = match &msg {
+                    MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+                    _ => None,
+                };
+                m.outbound.push(now, (lpn, wire::frame(header, &msg)));
+            }
+            while let Some((lpn, bytes)) = m.outbound.pop_due(now) {
+                if let Some(ms) = lpn {
+                    m.lock.last_telemetry_ms = Some(ms);
+                }
+                self.out.push_back((i, bytes));
+            }
+        }
+    }
+
+    /// Next sim time at which [`Fleet::advance`] has work.
+    pub fn poll_timeout(&self) -> Duration {
+        let mut t = self.next_check;
+        for m in &self.members {
+            if m.dead {
+                continue;
+            }
+            t = t.min(m.v.poll_timeout());
+            if let Some(d) = m.inbound.next_due() {
+                t = t.min(d);
+            }
+            if let Some(d) = m.outbound.next_due() {
+                t = t.min(d);
+            }
+            if let Some(d) = m.die_at {
+                t = t.min(d);
+            }
+        }
+        t.max(self.now)
+    }
+
+    /// Datagram to send: (vehicle index, bytes).
+    pub fn poll_transmit(&mut self) -> Option<(usize, Vec<u8>)> {
+        self.out.pop_front()
+    }
+
+    fn gated(m: &Member) -> bool {
+        !m.dead && (m.v.under_offboard_control() || m.lock.opted_in)
+    }
+
+    fn waiting(m: &Member) -> bool {
+        Self::gated(m)
+            && match m.lock.last_telemetry_ms {
+                Some(t) => !m.lock.last_echo_ms.is_some_and(|e| answers(e, t)),
+                None => false,
+            }
+    }
+
+    /// Lock-step: whether some controlled vehicle still waits for the set-point answering
+    /// its latest telemetry (the clock must not advance).
+    pub fn lockstep_waiting(&self) -> bool {
+        self.members.iter().any(Self::waiting)
+    }
+
+    /// Lock-step: the wall-clock wait ran out. Vehicles still waiting are counted and
+    /// released for this sample.
+    pub fn lockstep_timeout(&mut self) {
+        for (i, m) in self.members.iter_mut().enumerate() {
+            if Self::waiting(m) {
+                m.lock.timeouts += 1;
+                m.lock.consecutive_timeouts += 1;
+                m.lock.last_echo_ms = m.lock.last_telemetry_ms;
+                tracing::debug!(vehicle = i, "lock-step: no answer to telemetry in time");
+                if m.lock.consecutive_timeouts >= OPT_OUT_AFTER_TIMEOUTS && m.lock.opted_in {
+                    m.lock.opted_in = false;
+                    tracing::info!(vehicle = i, "lock-step: client silent, no longer waiting for it");
+                }
+            }
+        }
+    }
+
+    /// Counts one lock-step clock advance.
+    pub fn count_lockstep_step(&mut self) {
+        self.lockstep_steps += 1;
+    }
+
+    fn check_collisions(&mut self, t: Duration) {
+        let ts = t.as_secs_f64();
+        let pos: Vec<[f64; 3]> = (0..self.members.len())
+            .map(|i| self.formation_position(i))
+            .collect();
+        let mon = &mut self.monitor;
+        for (i, p) in pos.iter().enumerate() {
+            let c = if self.world.obstacles.is_empty() {
+                f64::INFINITY
+            } else {
+                self.world.clearance(v2(p[0], p[1]))
+            };
+            mon.min_clearance = mon.min_clearance.min(c);
+            let inside = self.world.inside_any(v2(p[0], p[1]));
+            Self::track(
+                &mut mon.events,
+                &mut mon.open_obstacles,
+                i,
+                inside,
+                CollisionKind::Obstacle { vehicle: i },
+                ts,
+                c.min(0.0),
+            );
+        }
+        for a in 0..pos.len() {
+            for b in a + 1..pos.len() {
+                let d = ((pos[a][0] - pos[b][0]).powi(2)
+                    + (pos[a][1] - pos[b][1]).powi(2)
+                    + (pos[a][2] - pos[b][2]).powi(2))
+                .sqrt();
+                mon.min_pair = mon.min_pair.min(d);
+                Self::track(
+                    &mut mon.events,
+                    &mut mon.open_pairs,
+                    (a, b),
+                    d < self.r_a,
+                    CollisionKind::Pair { a, b },
+                    ts,
+                    d,
+                );
+            }
+        }
+    }
+
+    fn track<K: std::hash::Hash + Eq + Copy>(
+        events: &mut Vec<CollisionEvent>,
+        open: &mut rustc_hash::FxHashMap<K, usize>,
+        key: K,
+        colliding: bool,
+        kind: CollisionKind,
+        ts: f64,
+        worst: f64,
+    ) {
+        match (colliding, open.get(&key).copied()) {
+            (true, Some(e)) => {
+                events[e].end_s = ts;
+                events[e].worst_m = events[e].worst_m.min(worst);
+            }
+            (true, None) => {
+                tracing::warn!(?kind, t = ts, distance = worst, "collision");
+                open.insert(key, events.len());
+                events.push(CollisionEvent {
+                    kind,
+                    start_s: ts,
+                    end_s: ts,
+                    worst_m: worst,
+                });
+            }
+            (false, Some(_)) => {
+                open.remove(&key);
+            }
+            (false, None) => {}
+        }
+    }
+
+    pub fn summary(&self) -> Summary {
+        let vehicles: Vec<VehicleSummary> = self
+            .members
+            .iter()
+            .enumerate()
+            .map(|(i, m)| VehicleSummary {
+                index: i,
+                system_id: m.v.config().system_id,
+                dead: m.dead,
+                final_position_formation: self.formation_position(i),
+                vehicle: m.v.stats(),
+                wire: m.wire,
+                inbound_faults: m.inbound.stats(),
+                outbound_faults: m.outbound.stats(),
+                lockstep_timeouts: m.lock.timeouts,
+                frames_for_others: m.frames_for_others,
+            })
+            .collect();
+        Summary {
+            sim_time_s: self.now.as_secs_f64(),
+            collision_count: self.monitor.events.len(),
+            collisions: self.monitor.events.clone(),
+            min_pair_distance_m: self.monitor.min_pair,
+            min_obstacle_clearance_m: self.monitor.min_clearance,
+            r_a: self.r_a,
+            lockstep_steps: self.lockstep_steps,
+            lockstep_timeouts: vehicles.iter().map(|v| v.lockstep_timeouts).sum(),
+            unroutable: self.unroutable,
+            vehicles,
+        }
+    }
+}
