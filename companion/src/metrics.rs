@@ -28,7 +28,7 @@ impl StepMetrics {
         reconfiguration_active: usize,
     ) -> Self {
         let n = states.len();
-        let frame = FormationFrame::of(states, goal);
+        let frame = FormationFrame::of(states, goal, params.alpha);
         let followers = n.saturating_sub(1).max(1) as f64;
         let formation_error = (0..n)
             .filter(|&i| i != frame.leader)

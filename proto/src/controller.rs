@@ -2,10 +2,10 @@
 //! and the speed limit. Pure: positions in, velocity commands out.
 
 use crate::behaviour;
-use crate::geom::{Vec2, heading_of, pair_fallback, saturate};
+use crate::geom::{TINY, Vec2, heading_of, pair_fallback, saturate};
 use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
-use crate::vshape::{desired_position, leader_index};
+use crate::vshape::{WingBearings, leader_index};
 use crate::world::World;
 
 /// What the controller knows of one UAV.
@@ -98,12 +98,13 @@ pub struct FormationFrame {
     pub p_l: Vec2,
     pub u_l: Vec2,
     pub psi_l: f64,
+    wings: WingBearings,
 }
 
 impl FormationFrame {
     /// The leader's heading is that of its last applied velocity; a leader at rest points the
     /// V at the goal instead (and keeps its old heading when it sits on the goal).
-    pub fn of(states: &[UavState], goal: Vec2) -> Self {
+    pub fn of(states: &[UavState], goal: Vec2, alpha: f64) -> Self {
         let leader = leader_index(states.len());
         let s = states[leader];
         let psi_l = heading_of(s.v)
@@ -114,12 +115,22 @@ impl FormationFrame {
             p_l: s.p,
             u_l: s.v,
             psi_l,
+            wings: WingBearings::new(psi_l, alpha),
         }
     }
 
+    /// Desired position of slot `i` (eq. 4).
     pub fn desired(&self, i: usize, params: &Params) -> Vec2 {
-        desired_position(i, self.leader, self.p_l, self.psi_l, params.d, params.alpha)
+        self.wings.desired(i, self.leader, self.p_l, params.d)
     }
+}
+
+/// Up to this many UAVs, neighbours come from a double loop rather than the grid.
+const GRID_MIN_UAVS: usize = 32;
+
+/// Every slot but `i`, ascending: the candidates of a brute-force neighbour search.
+fn all_others(i: usize, n: usize) -> impl Iterator<Item = usize> {
+    (0..n).filter(move |&j| j != i)
 }
 
 /// The behaviour stack with its reusable scratch space.
@@ -157,8 +168,10 @@ impl Controller {
         if states.is_empty() {
             return;
         }
-        let frame = FormationFrame::of(states, goal);
-        let gated = self.params.profile.reconfiguration_range == ReconfigurationRange::Sensing;
+        let frame = FormationFrame::of(states, goal, self.params.alpha);
+        // Small formations: a double loop is cheaper than the grid and gives the same bits.
+        let gated = self.params.profile.reconfiguration_range == ReconfigurationRange::Sensing
+            && states.len() > GRID_MIN_UAVS;
         if gated {
             self.positions.clear();
             self.positions.extend(states.iter().map(|s| s.p));
@@ -174,9 +187,16 @@ impl Controller {
                     self.params.profile.gate,
                     &mut nb,
                 );
-                out.push(self.command_from(i, states, &frame, world, goal, &nb));
+                out.push(self.command_from(i, states, &frame, world, goal, nb.iter().copied()));
             } else {
-                out.push(self.command(i, states, world, goal));
+                out.push(self.command_from(
+                    i,
+                    states,
+                    &frame,
+                    world,
+                    goal,
+                    all_others(i, states.len()),
+                ));
             }
         }
         self.neighbours = nb;
@@ -185,9 +205,8 @@ impl Controller {
     /// Command for UAV `i` alone, looking at every other UAV: for the sequential update, where
     /// positions change between UAVs and a grid would go stale.
     pub fn command(&self, i: usize, states: &[UavState], world: &World, goal: Vec2) -> Command {
-        let frame = FormationFrame::of(states, goal);
-        let others: Vec<usize> = (0..states.len()).filter(|&j| j != i).collect();
-        self.command_from(i, states, &frame, world, goal, &others)
+        let frame = FormationFrame::of(states, goal, self.params.alpha);
+        self.command_from(i, states, &frame, world, goal, all_others(i, states.len()))
     }
 
     /// Command for UAV `i` given the candidate UAVs it may interact with. Range gates are
@@ -199,7 +218,7 @@ impl Controller {
         frame: &FormationFrame,
         world: &World,
         goal: Vec2,
-        candidates: &[usize],
+        candidates: impl Iterator<Item = usize>,
     ) -> Command {
         let p = &self.params;
         let prof = &p.profile;
@@ -215,10 +234,16 @@ impl Controller {
         }
 
         let gated = prof.reconfiguration_range == ReconfigurationRange::Sensing;
-        for &j in candidates {
+        for j in candidates {
             let p_ij = p_i - states[j].p;
-            let in_range = prof.gate.admits(p_ij.norm(), p.r_s);
-            let fallback = pair_fallback(i, j);
+            let dist = p_ij.norm();
+            let in_range = prof.gate.admits(dist, p.r_s);
+            // Only coincident UAVs need the fallback direction (and its trigonometry).
+            let fallback = if dist > TINY {
+                Vec2::zeros()
+            } else {
+                pair_fallback(i, j)
+            };
             if prof.wing_rule.same_wing(i, j, frame.leader) {
                 if in_range || !gated {
                     let d_ij = p.d * i.abs_diff(j) as f64;
@@ -249,6 +274,8 @@ mod tests {
     use crate::geom::v2;
     use crate::params::Profile;
     use crate::world::narrow_passage;
+
+    use crate::vshape::desired_position;
 
     fn formed_v(n: usize, params: &Params, p_l: Vec2) -> Vec<UavState> {
         let l = leader_index(n);
@@ -305,7 +332,7 @@ mod tests {
     #[test]
     fn leader_at_rest_points_at_goal() {
         let states = vec![UavState::at(v2(0.0, 0.0)), UavState::at(v2(1.0, 1.0))];
-        let f = FormationFrame::of(&states, v2(0.0, 5.0));
+        let f = FormationFrame::of(&states, v2(0.0, 5.0), 0.5);
         assert_eq!(f.leader, 0);
         assert!((f.psi_l - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     }

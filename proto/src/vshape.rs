@@ -23,16 +23,36 @@ pub fn desired_position(
     d: f64,
     alpha: f64,
 ) -> Vec2 {
-    let d_i = d * i.abs_diff(leader) as f64;
-    let bearing = if i < leader {
-        psi_l + alpha
-    } else {
-        psi_l - alpha
-    };
-    if i == leader {
-        p_l
-    } else {
-        p_l + unit_at(bearing) * d_i
+    WingBearings::new(psi_l, alpha).desired(i, leader, p_l, d)
+}
+
+/// The two wing bearings of a V as unit vectors, so a whole formation's slots cost two
+/// `sin_cos` per step instead of one per UAV.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WingBearings {
+    /// psi_l + alpha, for slots left of the leader (i < l).
+    pub left: Vec2,
+    /// psi_l - alpha, for slots right of the leader (i > l).
+    pub right: Vec2,
+}
+
+impl WingBearings {
+    pub fn new(psi_l: f64, alpha: f64) -> Self {
+        Self {
+            left: unit_at(psi_l + alpha),
+            right: unit_at(psi_l - alpha),
+        }
+    }
+
+    /// Desired position of slot `i` for a leader at `p_l` (eq. 4).
+    #[inline]
+    pub fn desired(&self, i: usize, leader: usize, p_l: Vec2, d: f64) -> Vec2 {
+        let dir = if i < leader { self.left } else { self.right };
+        if i == leader {
+            p_l
+        } else {
+            p_l + dir * (d * i.abs_diff(leader) as f64)
+        }
     }
 }
 
