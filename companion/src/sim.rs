@@ -1,11 +1,10 @@
 //! The offline simulator: eq. 1 integrated at dt with the behaviour stack in the loop.
 //! Pure: no IO and no clock, so a run is a function of the scenario and the seed.
 
-use proto::Vec2;
 use proto::controller::{Command, Controller, UavState};
 use proto::params::UpdateOrder;
 use proto::scenario::Scenario;
-use proto::start::{StartError, sample_start};
+use proto::start::StartError;
 
 /// A running offline simulation.
 pub struct Simulation<'a> {
@@ -23,24 +22,10 @@ pub struct Outcome {
     pub steps: u64,
 }
 
-/// Start positions of a scenario: the explicit ones, or a seeded draw.
-pub fn start_positions(scenario: &Scenario, seed: u64) -> Result<Vec<Vec2>, StartError> {
-    match &scenario.start_positions {
-        Some(ps) => Ok(ps.clone()),
-        None => sample_start(
-            scenario.n,
-            scenario.start_center,
-            scenario.start_spread,
-            scenario.params.r_a,
-            &scenario.world,
-            seed,
-        ),
-    }
-}
-
 impl<'a> Simulation<'a> {
     pub fn new(scenario: &'a Scenario, seed: u64) -> Result<Self, StartError> {
-        let states = start_positions(scenario, seed)?
+        let states = scenario
+            .start_positions(seed)?
             .into_iter()
             .map(UavState::at)
             .collect();

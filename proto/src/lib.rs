@@ -6,9 +6,11 @@
 pub mod autopilot;
 pub mod behaviour;
 pub mod controller;
+pub mod endpoint;
 pub mod frame;
 pub mod geom;
 pub mod grid;
+pub mod link;
 pub mod params;
 pub mod scenario;
 pub mod start;

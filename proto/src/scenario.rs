@@ -3,6 +3,7 @@
 
 use crate::geom::{Vec2, v2};
 use crate::params::{Gains, Params, Profile};
+use crate::start::{StartError, sample_start};
 use crate::world::{NARROW_PASSAGE_MAX_WIDTH, Obstacle, Polygon, World, narrow_passage};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -28,6 +29,88 @@ pub struct ScenarioFile {
     pub goal: GoalSection,
     #[serde(default)]
     pub world: WorldSection,
+    /// How `companion fly` takes the vehicles up and flies them.
+    #[serde(default)]
+    pub mission: MissionSection,
+    /// The real vehicles `companion fly` talks to, one per slot in order (not needed with `--sitl`).
+    #[serde(default)]
+    pub vehicles: Vec<VehicleSection>,
+}
+
+/// What to do when a vehicle goes silent during the formation flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnVehicleLost {
+    /// The rest re-form a V of n - 1 (leader re-chosen) and go on.
+    #[default]
+    Reform,
+    /// Every vehicle switches to its hold mode and the flight ends.
+    HoldAll,
+    /// Every vehicle lands and the flight ends.
+    LandAll,
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionSection {
+    /// Formation height above each vehicle's origin (m).
+    pub altitude: f64,
+    /// The climb is done within this distance of the formation height (m).
+    pub altitude_tolerance: f64,
+    /// Altitude hold: vz = altitude_gain * (z_target - z), clipped to vz_max (1/s, m/s).
+    pub altitude_gain: f64,
+    pub vz_max: f64,
+    /// Point each vehicle's nose along its heading (yaw set-point); otherwise yaw is left alone.
+    pub yaw_along_heading: bool,
+    /// A set-point is computed only from telemetry this fresh (s); a staler vehicle gets none.
+    pub telemetry_max_age_s: f64,
+    /// A vehicle with no heartbeat for this long is lost (s).
+    pub heartbeat_timeout_s: f64,
+    pub on_vehicle_lost: OnVehicleLost,
+    /// Time allowed for every heartbeat and position to arrive (s).
+    pub connect_timeout_s: f64,
+    /// Time allowed for arming, retries included (s).
+    pub arm_timeout_s: f64,
+    /// Time allowed for the climb to formation height (s).
+    pub climb_timeout_s: f64,
+    /// PX4: set-points stream this long before OFFBOARD is asked for (s).
+    pub prestream_s: f64,
+    /// Time allowed for the hold-mode switch and the landing at the end (s).
+    pub end_timeout_s: f64,
+}
+
+impl Default for MissionSection {
+    fn default() -> Self {
+        Self {
+            altitude: 5.0,
+            altitude_tolerance: 0.3,
+            altitude_gain: 1.0,
+            vz_max: 1.0,
+            yaw_along_heading: false,
+            telemetry_max_age_s: 0.3,
+            heartbeat_timeout_s: 3.0,
+            on_vehicle_lost: OnVehicleLost::Reform,
+            connect_timeout_s: 60.0,
+            arm_timeout_s: 30.0,
+            climb_timeout_s: 60.0,
+            prestream_s: 1.0,
+            end_timeout_s: 60.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSection {
+    /// MAVLink system id of the vehicle's autopilot (1..=254; 255 is the companion).
+    pub system_id: u8,
+    /// `udpin:HOST:PORT` or `udpout:HOST:PORT`; several vehicles may share one.
+    pub url: String,
+    /// Where the vehicle's local NED origin sits in the formation frame (m).
+    pub origin: [f64; 2],
+    /// `px4` or `ardupilot`; detected from the heartbeat when absent.
+    #[serde(default)]
+    pub flavour: Option<String>,
 }
 
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -208,6 +291,21 @@ impl Scenario {
     /// Validates a parsed file.
     pub fn from_file(file: ScenarioFile, path: &Path) -> Result<Self, ScenarioError> {
         Validator { path }.validate(file)
+    }
+
+    /// Start positions, one per slot: the explicit ones, or the seeded draw.
+    pub fn start_positions(&self, seed: u64) -> Result<Vec<Vec2>, StartError> {
+        match &self.start_positions {
+            Some(ps) => Ok(ps.clone()),
+            None => sample_start(
+                self.n,
+                self.start_center,
+                self.start_spread,
+                self.params.r_a,
+                &self.world,
+                seed,
+            ),
+        }
     }
 }
 
@@ -469,6 +567,56 @@ impl Validator<'_> {
             }
         };
 
+        let m = &file.mission;
+        for (name, v) in [
+            ("mission.altitude", m.altitude),
+            ("mission.altitude_tolerance", m.altitude_tolerance),
+            ("mission.altitude_gain", m.altitude_gain),
+            ("mission.vz_max", m.vz_max),
+            ("mission.telemetry_max_age_s", m.telemetry_max_age_s),
+            ("mission.heartbeat_timeout_s", m.heartbeat_timeout_s),
+            ("mission.connect_timeout_s", m.connect_timeout_s),
+            ("mission.arm_timeout_s", m.arm_timeout_s),
+            ("mission.climb_timeout_s", m.climb_timeout_s),
+            ("mission.prestream_s", m.prestream_s),
+            ("mission.end_timeout_s", m.end_timeout_s),
+        ] {
+            self.positive(name, v)?;
+        }
+        if !file.vehicles.is_empty() && file.vehicles.len() != f.n {
+            return Err(self.err(
+                "vehicles",
+                format!("must list one vehicle per UAV: formation.n = {} but {} listed", f.n, file.vehicles.len()),
+            ));
+        }
+        let mut ids = std::collections::BTreeMap::new();
+        for (k, v) in file.vehicles.iter().enumerate() {
+            let field = format!("vehicles[{k}]");
+            if v.system_id == 0 || v.system_id == 255 {
+                return Err(self.err(
+                    format!("{field}.system_id"),
+                    format!("must be in 1..=254 (0 is broadcast, 255 is the companion); got {}", v.system_id),
+                ));
+            }
+            if let Some(prev) = ids.insert(v.system_id, k) {
+                return Err(self.err(
+                    format!("{field}.system_id"),
+                    format!(
+                        "system id {} is already used by vehicles[{prev}]: vehicles must be told apart by system id",
+                        v.system_id
+                    ),
+                ));
+            }
+            v.url
+                .parse::<crate::endpoint::Endpoint>()
+                .map_err(|e| self.err(format!("{field}.url"), e.to_string()))?;
+            self.point(&format!("{field}.origin"), v.origin)?;
+            if let Some(fl) = &v.flavour {
+                fl.parse::<crate::autopilot::Flavour>()
+                    .map_err(|e| self.err(format!("{field}.flavour"), e.to_string()))?;
+            }
+        }
+
         let params = Params {
             d: f.d,
             alpha: f.alpha_deg.to_radians(),
@@ -564,6 +712,21 @@ width = 0.7
             parse("[formation\nn = 5"),
             Err(ScenarioError::Parse { .. })
         ));
+    }
+
+    #[test]
+    fn vehicles_are_validated() {
+        let v = |id: u8, url: &str| format!("[[vehicles]]\nsystem_id = {id}\nurl = \"{url}\"\norigin = [0.0, 0.0]\n");
+        let three = |a: String, b: String, c: String| GOOD.replace("n = 5", "n = 3") + &a + &b + &c;
+        let ok = three(v(1, "udpin:0.0.0.0:14540"), v(2, "udpin:0.0.0.0:14540"), v(3, "udpout:127.0.0.1:14552"));
+        assert_eq!(parse(&ok).unwrap().file.vehicles.len(), 3);
+        let dup = three(v(1, "udpin:0.0.0.0:14540"), v(1, "udpin:0.0.0.0:14541"), v(3, "udpin:0.0.0.0:14542"));
+        assert_eq!(invalid_field(&dup), "vehicles[1].system_id");
+        let url = three(v(1, "tcp:1.2.3.4:5"), v(2, "udpin:0.0.0.0:14541"), v(3, "udpin:0.0.0.0:14542"));
+        assert_eq!(invalid_field(&url), "vehicles[0].url");
+        let count = GOOD.to_owned() + &v(1, "udpin:0.0.0.0:14540");
+        assert_eq!(invalid_field(&count), "vehicles");
+        assert_eq!(invalid_field(&format!("{GOOD}\n[mission]\naltitude = -1.0\n")), "mission.altitude");
     }
 
     #[test]
