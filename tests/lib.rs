@@ -8,3 +8,5 @@ pub fn repo_path(rel: &str) -> PathBuf {
         .join("..")
         .join(rel)
 }
+
+pub mod sitl_client;

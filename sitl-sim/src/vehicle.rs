@@ -141,6 +141,8 @@ struct Profile {
     /// From a takeoff request (ArduPilot) or arming (PX4) until the motors lift the vehicle.
     spool_up: Duration,
     takeoff_speed: f64,
+    /// PX4 MPC_TKO_RAMP_T: the climb rate ramps up over this time.
+    takeoff_ramp: Duration,
     /// PX4 MIS_TAKEOFF_ALT (m).
     default_takeoff_alt: f64,
     land_speed: f64,
@@ -163,6 +165,7 @@ impl Profile {
             Flavour::Px4 => Profile {
                 spool_up: Duration::from_millis(1500),
                 takeoff_speed: 1.5,
+                takeoff_ramp: Duration::from_secs(3),
                 default_takeoff_alt: 2.5,
                 land_speed: 0.7,
                 land_disarm_delay: Duration::from_secs(2),
@@ -176,6 +179,7 @@ impl Profile {
             Flavour::ArduPilot => Profile {
                 spool_up: Duration::from_millis(3000),
                 takeoff_speed: 1.8,
+                takeoff_ramp: Duration::ZERO,
                 default_takeoff_alt: 0.0,
                 land_speed: 0.5,
                 land_disarm_delay: Duration::from_secs(3),
@@ -1114,7 +1118,7 @@ impl Vehicle {
             tracing::debug!(sys = self.cfg.system_id, "set-point with a non-finite field rejected");
             return false;
         }
-        let (c, s) = self.yaw.sin_cos();
+        let (s, c) = self.yaw.sin_cos();
         let rot = |x: f64, y: f64| if body { (c * x - s * y, s * x + c * y) } else { (x, y) };
         let (px, py) = rot(f64::from(p[0]), f64::from(p[1]));
         let (vx, vy) = rot(f64::from(v[0]), f64::from(v[1]));
@@ -1281,7 +1285,14 @@ impl Vehicle {
                     [0.0; 3]
                 } else {
                     let mut v = toward([xy[0], xy[1], -alt]);
-                    v[2] = (1.5 * (-alt - p[2])).max(-self.prof.takeoff_speed);
+                    // PX4 ramps the climb rate up over MPC_TKO_RAMP_T.
+                    let ramp = if self.prof.takeoff_ramp.is_zero() {
+                        1.0
+                    } else {
+                        ((self.t - lift_at).as_secs_f64() / self.prof.takeoff_ramp.as_secs_f64()).min(1.0)
+                    };
+                    let limit = (self.prof.takeoff_speed * ramp).max(0.1);
+                    v[2] = (1.5 * (-alt - p[2])).max(-limit);
                     v
                 }
             }
@@ -1573,3 +1584,7 @@ impl Vehicle {
         })
     }
 }
+
+#[cfg(test)]
+#[path = "vehicle_tests.rs"]
+mod tests;
