@@ -59,19 +59,33 @@ impl RunWriter {
         commands: &[Command],
         world: &World,
     ) -> Result<StepMetrics> {
+        self.record_ids(step, t, 0..states.len(), states, commands, world)
+    }
+
+    /// Like [`RunWriter::record`], naming each row's UAV by `ids` (the vehicle, which stays the
+    /// same when a formation re-forms and slots change).
+    pub fn record_ids(
+        &mut self,
+        step: u64,
+        t: f64,
+        ids: impl IntoIterator<Item = usize>,
+        states: &[UavState],
+        commands: &[Command],
+        world: &World,
+    ) -> Result<StepMetrics> {
         let reconf = commands
             .iter()
             .filter(|c| c.terms.reconfiguration_active())
             .count();
         let m = StepMetrics::compute(states, self.goal, &self.params, reconf);
-        for (i, s) in states.iter().enumerate() {
+        for ((i, s), id) in states.iter().enumerate().zip(ids) {
             let active = commands
                 .get(i)
                 .map(|c| c.terms.active_letters())
                 .unwrap_or_default();
             writeln!(
                 self.trajectory,
-                "{step},{t},{i},{},{},{},{},{},{active}",
+                "{step},{t},{id},{},{},{},{},{},{active}",
                 s.p.x, s.p.y, s.v.x, s.v.y, s.heading
             )?;
         }

@@ -5,6 +5,7 @@
 
 pub mod autopilot;
 pub mod behaviour;
+pub mod clock;
 pub mod controller;
 pub mod endpoint;
 pub mod frame;
@@ -15,6 +16,7 @@ pub mod params;
 pub mod scenario;
 pub mod start;
 pub mod vshape;
+pub mod wire;
 pub mod world;
 
 pub use controller::{Command, Controller, FormationFrame, Terms, UavState};

@@ -1,0 +1,259 @@
+//! MAVLink frames in and out of UDP datagrams.
+//!
+//! The crate's connection types hide parse and CRC errors, so both the companion and the
+//! simulator frame datagrams themselves and use the crate only for the CRC and the payload
+//! codec. Every way a datagram can be wrong is counted in [`WireStats`], never panics.
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+
+/// Largest MAVLink 2 frame: 10 header bytes, 255 payload, 2 CRC, 13 signature.
+pub const MAX_FRAME: usize = 280;
+
+const STX_V1: u8 = 0xFE;
+const STX_V2: u8 = 0xFD;
+const IFLAG_SIGNED: u8 = 0x01;
+
+/// What went wrong with input, by kind. Counters only ever grow.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct WireStats {
+    /// Frames parsed into a message.
+    pub frames: u64,
+    /// Bytes skipped while looking for a start marker.
+    pub garbage_bytes: u64,
+    /// Frames whose checksum did not match.
+    pub bad_crc: u64,
+    /// Frames cut short by the end of the datagram.
+    pub truncated: u64,
+    /// MAVLink 1 frames (dropped, as the real autopilots drop them once on MAVLink 2).
+    pub mavlink1: u64,
+    /// Message ids the dialect does not know.
+    pub unknown_id: u64,
+    /// Known ids whose payload failed to decode (for example an unknown enum value).
+    pub undecodable: u64,
+}
+
+impl WireStats {
+    /// Everything that was not a good frame.
+    pub fn rejected(&self) -> u64 {
+        self.bad_crc + self.truncated + self.mavlink1 + self.unknown_id + self.undecodable
+    }
+
+    pub fn add(&mut self, o: &WireStats) {
+        self.frames += o.frames;
+        self.garbage_bytes += o.garbage_bytes;
+        self.bad_crc += o.bad_crc;
+        self.truncated += o.truncated;
+        self.mavlink1 += o.mavlink1;
+        self.unknown_id += o.unknown_id;
+        self.undecodable += o.undecodable;
+    }
+}
+
+/// Parses every MAVLink 2 frame in `buf` (a datagram may carry several), calling `f` for each
+/// good one and counting the rest in `stats`.
+pub fn parse_datagram(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(MavHeader, MavMessage)) {
+    parse_frames(buf, stats, |h, m, _| f(h, m));
+}
+
+/// Like [`parse_datagram`], also handing over each good frame's raw bytes (for .tlog files).
+pub fn parse_frames(
+    buf: &[u8],
+    stats: &mut WireStats,
+    mut f: impl FnMut(MavHeader, MavMessage, &[u8]),
+) {
+    let mut i = 0;
+    while i < buf.len() {
+        match buf[i] {
+            STX_V2 => {
+                if buf.len() - i < 12 {
+                    stats.truncated += 1;
+                    tracing::debug!(at = i, "truncated MAVLink 2 header");
+                    return;
+                }
+                let len = buf[i + 1] as usize;
+                let incompat = buf[i + 2];
+                let sig = if incompat & IFLAG_SIGNED != 0 { 13 } else { 0 };
+                let total = 10 + len + 2 + sig;
+                if buf.len() - i < total {
+                    stats.truncated += 1;
+                    tracing::debug!(at = i, len, "truncated MAVLink 2 frame");
+                    return;
+                }
+                let frame = &buf[i..i + total];
+                let msgid =
+                    u32::from(frame[7]) | u32::from(frame[8]) << 8 | u32::from(frame[9]) << 16;
+                let payload = &frame[10..10 + len];
+                let crc = u16::from_le_bytes([frame[10 + len], frame[11 + len]]);
+                let calc =
+                    mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(msgid));
+                if crc != calc {
+                    // An unknown id has no CRC_EXTRA, so it always lands here; tell them apart.
+                    if matches!(
+                        MavMessage::parse(MavlinkVersion::V2, msgid, &[]),
+                        Err(mavlink::error::ParserError::UnknownMessage { .. })
+                    ) {
+                        stats.unknown_id += 1;
+                        tracing::debug!(msgid, "unknown message id");
+                    } else {
+                        stats.bad_crc += 1;
+                        tracing::debug!(msgid, "bad CRC");
+                    }
+                    // Resynchronise one byte on: a bad frame's length byte cannot be trusted.
+                    i += 1;
+                    continue;
+                }
+                let header = MavHeader {
+                    system_id: u32::from(frame[5]),
+                    component_id: frame[6],
+                    sequence: frame[4],
+                };
+                match MavMessage::parse(MavlinkVersion::V2, msgid, payload) {
+                    Ok(msg) => {
+                        stats.frames += 1;
+                        f(header, msg, frame);
+                    }
+                    Err(e) => {
+                        stats.undecodable += 1;
+                        tracing::debug!(msgid, error = %e, "undecodable payload");
+                    }
+                }
+                i += total;
+            }
+            STX_V1 => {
+                if buf.len() - i < 8 {
+                    stats.truncated += 1;
+                    return;
+                }
+                let total = 6 + buf[i + 1] as usize + 2;
+                if buf.len() - i < total {
+                    stats.truncated += 1;
+                    return;
+                }
+                let frame = &buf[i..i + total];
+                let msgid = u32::from(frame[5]);
+                let crc = u16::from_le_bytes([frame[total - 2], frame[total - 1]]);
+                let calc =
+                    mavlink::calculate_crc(&frame[1..total - 2], MavMessage::extra_crc(msgid));
+                if crc == calc {
+                    stats.mavlink1 += 1;
+                    tracing::debug!(msgid, "MAVLink 1 frame dropped");
+                    i += total;
+                } else {
+                    stats.bad_crc += 1;
+                    i += 1;
+                }
+            }
+            _ => {
+                stats.garbage_bytes += 1;
+                i += 1;
+            }
+        }
+    }
+}
+
+/// Appends one MAVLink 2 frame carrying `msg` to `out`.
+pub fn serialize(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
+    let mut raw = MAVLinkV2MessageRaw::new();
+    raw.serialize_message(header, msg);
+    out.extend_from_slice(raw.raw_bytes());
+}
+
+/// One MAVLink 2 frame as its own buffer.
+pub fn frame(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
+    let mut v = Vec::with_capacity(64);
+    serialize(&mut v, header, msg);
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::*;
+
+    fn hb() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 7,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn hdr() -> MavHeader {
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 9,
+        }
+    }
+
+    #[test]
+    fn round_trip_two_frames_in_one_datagram() {
+        let mut buf = frame(hdr(), &hb());
+        serialize(&mut buf, hdr(), &hb());
+        let mut st = WireStats::default();
+        let mut got = vec![];
+        parse_datagram(&buf, &mut st, |h, m| got.push((h, m)));
+        assert_eq!(got.len(), 2);
+        assert_eq!(got[0].0, hdr());
+        assert_eq!(st.frames, 2);
+        assert_eq!(st.rejected(), 0);
+    }
+
+    #[test]
+    fn bad_crc_truncated_and_garbage_are_counted() {
+        let good = frame(hdr(), &hb());
+        let mut bad = good.clone();
+        let n = bad.len();
+        bad[n - 1] ^= 0xff;
+        let mut st = WireStats::default();
+        parse_datagram(&bad, &mut st, |_, _| panic!("bad frame delivered"));
+        assert_eq!(st.bad_crc, 1);
+        let mut st = WireStats::default();
+        parse_datagram(&good[..good.len() - 3], &mut st, |_, _| panic!());
+        assert_eq!(st.truncated, 1);
+        let mut st = WireStats::default();
+        let mut garbage = vec![1u8, 2, 3];
+        garbage.extend_from_slice(&good);
+        let mut count = 0;
+        parse_datagram(&garbage, &mut st, |_, _| count += 1);
+        assert_eq!((count, st.garbage_bytes), (1, 3));
+    }
+
+    #[test]
+    fn unknown_id_and_v1_are_counted() {
+        let mut f = frame(hdr(), &hb());
+        // Message id 0x00ABCD is not in the dialect.
+        f[7] = 0xCD;
+        f[8] = 0xAB;
+        let mut st = WireStats::default();
+        parse_datagram(&f, &mut st, |_, _| panic!());
+        assert_eq!(st.unknown_id, 1);
+
+        let mut v1 = Vec::new();
+        let mut raw = mavlink::MAVLinkV1MessageRaw::new();
+        raw.serialize_message(hdr(), &hb());
+        v1.extend_from_slice(raw.raw_bytes());
+        let mut st = WireStats::default();
+        parse_datagram(&v1, &mut st, |_, _| panic!());
+        assert_eq!(st.mavlink1, 1);
+    }
+
+    #[test]
+    fn random_bytes_never_panic() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut st = WireStats::default();
+        for _ in 0..2000 {
+            let n = rng.random_range(0..300);
+            let mut b: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+            if n > 2 && rng.random_bool(0.3) {
+                b[0] = STX_V2;
+            }
+            parse_datagram(&b, &mut st, |_, _| {});
+        }
+    }
+}
