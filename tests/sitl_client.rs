@@ -45,7 +45,10 @@ pub const TARGET_ENV: &str = "CONFORMANCE_TARGET";
 pub fn external_target() -> Option<Target> {
     let v = std::env::var(TARGET_ENV).ok()?;
     let mut parts = v.splitn(3, ':');
-    let flavour: Flavour = parts.next()?.parse().expect("CONFORMANCE_TARGET: bad flavour");
+    let flavour: Flavour = parts
+        .next()?
+        .parse()
+        .expect("CONFORMANCE_TARGET: bad flavour");
     let port: u16 = parts
         .next()
         .expect("CONFORMANCE_TARGET needs a listen port")
@@ -77,7 +80,8 @@ pub struct Client {
 impl Client {
     pub fn connect(target: Target) -> Client {
         let sock = UdpSocket::bind(target.listen).expect("bind the client socket");
-        sock.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
         let sock = Arc::new(sock);
         let peer = Arc::new(Mutex::new(target.send));
         let log = Arc::new(Mutex::new(Vec::new()));
@@ -89,12 +93,18 @@ impl Client {
                 let mut buf = vec![0u8; 65536];
                 let mut stats = wire::WireStats::default();
                 while !stop.load(Ordering::Relaxed) {
-                    let Ok((n, from)) = sock.recv_from(&mut buf) else { continue };
+                    let Ok((n, from)) = sock.recv_from(&mut buf) else {
+                        continue;
+                    };
                     let at = Instant::now();
                     let mut got = vec![];
                     wire::parse_datagram(&buf[..n], &mut stats, |h, m| {
                         if h.system_id == u32::from(sysid) {
-                            got.push(Rx { at, header: h, msg: m });
+                            got.push(Rx {
+                                at,
+                                header: h,
+                                msg: m,
+                            });
                         }
                     });
                     if !got.is_empty() {
@@ -149,7 +159,11 @@ impl Client {
     }
 
     pub fn send_raw(&self, bytes: &[u8]) {
-        let to = self.peer.lock().unwrap().expect("no peer yet: nothing has been heard");
+        let to = self
+            .peer
+            .lock()
+            .unwrap()
+            .expect("no peer yet: nothing has been heard");
         let _ = self.sock.send_to(bytes, to);
     }
 
@@ -195,7 +209,11 @@ impl Client {
                         system_status: MavState::MAV_STATE_ACTIVE,
                         mavlink_version: 3,
                     });
-                    let h = MavHeader { system_id: 255, component_id: 191, sequence: seq };
+                    let h = MavHeader {
+                        system_id: 255,
+                        component_id: 191,
+                        sequence: seq,
+                    };
                     seq = seq.wrapping_add(1);
                     let _ = sock.send_to(&wire::frame(h, &hb), to);
                 }
@@ -210,8 +228,14 @@ impl Client {
         let end = Instant::now() + self.wall(secs);
         while Instant::now() < end {
             let mark = self.mark();
-            let _ = self.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [HOME_POSITION_DATA::ID as f32, 0., 0., 0., 0., 0., 0.]);
-            if self.wait_for(mark, 0.5, |m| matches!(m, MavMessage::HOME_POSITION(_))).is_some() {
+            let _ = self.command(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [HOME_POSITION_DATA::ID as f32, 0., 0., 0., 0., 0., 0.],
+            );
+            if self
+                .wait_for(mark, 0.5, |m| matches!(m, MavMessage::HOME_POSITION(_)))
+                .is_some()
+            {
                 return true;
             }
         }
@@ -228,7 +252,12 @@ impl Client {
     }
 
     /// First frame from `mark` on that satisfies `pred`, waiting up to `secs` of vehicle time.
-    pub fn wait_for(&self, mark: usize, secs: f64, pred: impl Fn(&MavMessage) -> bool) -> Option<Rx> {
+    pub fn wait_for(
+        &self,
+        mark: usize,
+        secs: f64,
+        pred: impl Fn(&MavMessage) -> bool,
+    ) -> Option<Rx> {
         let end = Instant::now() + self.wall(secs);
         let mut from = mark;
         loop {
@@ -264,11 +293,15 @@ impl Client {
         }));
         // ACKs are immediate on both autopilots; allow generous wall slack.
         let wait = 1.5_f64.max(1.5 * self.target.speed);
-        self.wait_for(mark, wait, |m| matches!(m, MavMessage::COMMAND_ACK(a) if a.command == command))
-            .and_then(|r| match r.msg {
-                MavMessage::COMMAND_ACK(a) => Some(a.result),
-                _ => None,
-            })
+        self.wait_for(
+            mark,
+            wait,
+            |m| matches!(m, MavMessage::COMMAND_ACK(a) if a.command == command),
+        )
+        .and_then(|r| match r.msg {
+            MavMessage::COMMAND_ACK(a) => Some(a.result),
+            _ => None,
+        })
     }
 
     pub fn arm(&self, arm: bool) -> Option<MavResult> {
@@ -279,7 +312,9 @@ impl Client {
     }
 
     pub fn set_mode(&self, m: Mode) -> Option<MavResult> {
-        let (a, b, c) = m.do_set_mode_params(self.flavour()).expect("mode exists on this autopilot");
+        let (a, b, c) = m
+            .do_set_mode_params(self.flavour())
+            .expect("mode exists on this autopilot");
         self.command(MavCmd::MAV_CMD_DO_SET_MODE, [a, b, c, 0., 0., 0., 0.])
     }
 
@@ -293,17 +328,27 @@ impl Client {
 
     /// Latest LOCAL_POSITION_NED.
     pub fn last_position(&self) -> Option<LOCAL_POSITION_NED_DATA> {
-        self.log.lock().unwrap().iter().rev().find_map(|r| match &r.msg {
-            MavMessage::LOCAL_POSITION_NED(l) => Some(l.clone()),
-            _ => None,
-        })
+        self.log
+            .lock()
+            .unwrap()
+            .iter()
+            .rev()
+            .find_map(|r| match &r.msg {
+                MavMessage::LOCAL_POSITION_NED(l) => Some(l.clone()),
+                _ => None,
+            })
     }
 
     pub fn last_heartbeat(&self) -> Option<HEARTBEAT_DATA> {
-        self.log.lock().unwrap().iter().rev().find_map(|r| match &r.msg {
-            MavMessage::HEARTBEAT(h) => Some(h.clone()),
-            _ => None,
-        })
+        self.log
+            .lock()
+            .unwrap()
+            .iter()
+            .rev()
+            .find_map(|r| match &r.msg {
+                MavMessage::HEARTBEAT(h) => Some(h.clone()),
+                _ => None,
+            })
     }
 
     /// The mode the vehicle's latest heartbeat shows.
@@ -313,8 +358,10 @@ impl Client {
     }
 
     pub fn armed(&self) -> bool {
-        self.last_heartbeat()
-            .is_some_and(|h| h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED))
+        self.last_heartbeat().is_some_and(|h| {
+            h.base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
+        })
     }
 
     /// Waits until a heartbeat shows `mode`; returns when it arrived.
@@ -328,13 +375,17 @@ impl Client {
 
     /// A velocity set-point (LOCAL_NED) that echoes the latest telemetry's time_boot_ms.
     pub fn velocity_setpoint(&self, v: [f32; 3]) -> MavMessage {
-        let echo = self.last_position().map_or(0, |l| proto::autopilot::lockstep_echo(l.time_boot_ms));
+        let echo = self
+            .last_position()
+            .map_or(0, |l| proto::autopilot::lockstep_echo(l.time_boot_ms));
         MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
             time_boot_ms: echo,
             vx: v[0],
             vy: v[1],
             vz: v[2],
-            type_mask: PositionTargetTypemask::from_bits_truncate(proto::autopilot::type_mask::VELOCITY),
+            type_mask: PositionTargetTypemask::from_bits_truncate(
+                proto::autopilot::type_mask::VELOCITY,
+            ),
             target_system: self.target.system_id,
             target_component: 1,
             coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
@@ -363,7 +414,11 @@ impl Client {
     /// Rate (Hz, vehicle clock) of message `id` from the time_boot_ms it carries, or from
     /// arrival times for messages without one, over the frames since `mark`.
     pub fn rate(&self, mark: usize, id: u32) -> f64 {
-        let rx: Vec<Rx> = self.since(mark).into_iter().filter(|r| r.msg.message_id() == id).collect();
+        let rx: Vec<Rx> = self
+            .since(mark)
+            .into_iter()
+            .filter(|r| r.msg.message_id() == id)
+            .collect();
         if rx.len() < 3 {
             return 0.0;
         }

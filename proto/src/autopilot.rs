@@ -212,7 +212,7 @@ impl Mode {
         if !(param1.is_finite() && param2.is_finite()) || (param1 as u32) & 1 == 0 {
             return None;
         }
-        if param2 < 0.0 || param2 > 255.0 || param2.fract() != 0.0 {
+        if !(0.0..=255.0).contains(&param2) || param2.fract() != 0.0 {
             return None;
         }
         match flavour {

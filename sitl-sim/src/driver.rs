@@ -11,6 +11,7 @@ use crate::faults::FaultSpec;
 use crate::fleet::{Fleet, FleetConfig, Route, Summary};
 use crate::vehicle::{GeoPoint, ModelParams, VehicleConfig};
 use proto::autopilot::{Flavour, system_id};
+use proto::clock::SharedClock;
 use proto::{Scenario, Vec2, World, v2};
 use std::fmt;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -172,18 +173,28 @@ impl SimConfig {
                 "need 1..=254 vehicles (system ids 1..=254), got {n}"
             )));
         }
-        for (k, f) in std::iter::once(&self.faults).chain(self.vehicle_faults.iter().map(|(_, f)| f)).enumerate() {
-            f.validate().map_err(|e| SimError::Config(format!("faults #{k}: {e}")))?;
+        for (k, f) in std::iter::once(&self.faults)
+            .chain(self.vehicle_faults.iter().map(|(_, f)| f))
+            .enumerate()
+        {
+            f.validate()
+                .map_err(|e| SimError::Config(format!("faults #{k}: {e}")))?;
         }
         if let Some((i, _)) = self.vehicle_faults.iter().find(|(i, _)| *i >= n) {
-            return Err(SimError::Config(format!("faults name vehicle {i}, but there are {n}")));
+            return Err(SimError::Config(format!(
+                "faults name vehicle {i}, but there are {n}"
+            )));
         }
         match self.time {
             TimeMode::RealTime { speedup } if !(speedup.is_finite() && speedup > 0.0) => {
-                return Err(SimError::Config(format!("speedup must be > 0 (got {speedup})")));
+                return Err(SimError::Config(format!(
+                    "speedup must be > 0 (got {speedup})"
+                )));
             }
-            TimeMode::Lockstep { pace: Some(p), .. } if !(p > 0.0) => {
-                return Err(SimError::Config(format!("lock-step pace must be > 0 (got {p})")));
+            TimeMode::Lockstep { pace: Some(p), .. } if !(p.is_finite() && p > 0.0) => {
+                return Err(SimError::Config(format!(
+                    "lock-step pace must be > 0 (got {p})"
+                )));
             }
             _ => {}
         }
@@ -246,7 +257,12 @@ pub struct PortMap {
 
 impl fmt::Display for PortMap {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "sitl-sim {} vehicles, flavour {}", self.vehicles.len(), self.flavour)?;
+        writeln!(
+            f,
+            "sitl-sim {} vehicles, flavour {}",
+            self.vehicles.len(),
+            self.flavour
+        )?;
         if let Some(s) = self.shared {
             writeln!(f, "  shared port {s} (vehicles told apart by system id)")?;
         }
@@ -257,7 +273,8 @@ impl fmt::Display for PortMap {
                 v.index,
                 v.system_id,
                 v.local,
-                v.remote.map_or("(the first peer)".to_string(), |r| r.to_string())
+                v.remote
+                    .map_or("(the first peer)".to_string(), |r| r.to_string())
             )?;
         }
         Ok(())
@@ -285,11 +302,13 @@ impl Sim {
         let shared = match cfg.shared_port {
             Some(p) => {
                 let addr = SocketAddr::new(cfg.bind_host, p);
-                let s = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind {
-                    what: "the shared port".into(),
-                    addr,
-                    source,
-                })?;
+                let s = UdpSocket::bind(addr)
+                    .await
+                    .map_err(|source| SimError::Bind {
+                        what: "the shared port".into(),
+                        addr,
+                        source,
+                    })?;
                 Some(Arc::new(s))
             }
             None => None,
@@ -299,11 +318,13 @@ impl Sim {
                 Some(s) => s.local_addr().expect("bound socket has an address"),
                 None => {
                     let addr = cfg.bind_addr(i);
-                    let s = UdpSocket::bind(addr).await.map_err(|source| SimError::Bind {
-                        what: format!("vehicle {i}"),
-                        addr,
-                        source,
-                    })?;
+                    let s = UdpSocket::bind(addr)
+                        .await
+                        .map_err(|source| SimError::Bind {
+                            what: format!("vehicle {i}"),
+                            addr,
+                            source,
+                        })?;
                     let a = s.local_addr().expect("bound socket has an address");
                     sockets.push(Arc::new(s));
                     a
@@ -349,15 +370,24 @@ impl Sim {
         let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
         let mut readers = Vec::new();
         match &shared {
-            Some(s) => readers.push(tokio::spawn(read_loop(s.clone(), Route::Shared, data_tx.clone()))),
+            Some(s) => readers.push(tokio::spawn(read_loop(
+                s.clone(),
+                Route::Shared,
+                data_tx.clone(),
+            ))),
             None => {
                 for (i, s) in sockets.iter().enumerate() {
-                    readers.push(tokio::spawn(read_loop(s.clone(), Route::Vehicle(i), data_tx.clone())));
+                    readers.push(tokio::spawn(read_loop(
+                        s.clone(),
+                        Route::Vehicle(i),
+                        data_tx.clone(),
+                    )));
                 }
             }
         }
         drop(data_tx);
         let (ctrl_tx, ctrl_rx) = mpsc::unbounded_channel();
+        let clock = SharedClock::new();
         let remotes = ports.vehicles.iter().map(|v| v.remote).collect();
         let driver = Driver {
             fleet,
@@ -367,6 +397,7 @@ impl Sim {
             time: cfg.time,
             stop_at: cfg.stop_at,
             unsent: 0,
+            clock: clock.clone(),
         };
         let task = tokio::spawn(async move {
             let s = driver.run(data_rx, ctrl_rx).await;
@@ -379,6 +410,7 @@ impl Sim {
             ports,
             ctrl: ctrl_tx,
             task,
+            clock,
         })
     }
 }
@@ -388,11 +420,17 @@ pub struct SimHandle {
     ports: PortMap,
     ctrl: mpsc::UnboundedSender<Ctrl>,
     task: tokio::task::JoinHandle<Summary>,
+    clock: SharedClock,
 }
 
 impl SimHandle {
     pub fn ports(&self) -> &PortMap {
         &self.ports
+    }
+
+    /// The simulation's clock, for an in-process client whose timeouts must run on sim time.
+    pub fn clock(&self) -> SharedClock {
+        self.clock.clone()
     }
 
     /// Vehicle `i` dies now: all its traffic stops.
@@ -466,12 +504,21 @@ struct Driver {
     time: TimeMode,
     stop_at: Option<Duration>,
     unsent: u64,
+    /// Sim time for in-process clients (see [`SimHandle::clock`]).
+    clock: SharedClock,
 }
 
 impl Driver {
+    /// Advances the fleet and publishes the new sim time.
+    fn advance(&mut self, now: Duration) {
+        self.fleet.advance(now);
+        self.clock.set(self.fleet.now());
+    }
+
     fn ingest(&mut self, d: Datagram) {
         let peers = &mut self.peers;
-        self.fleet.on_datagram(d.route, &d.bytes, |i| peers[i] = Some(d.from));
+        self.fleet
+            .on_datagram(d.route, &d.bytes, |i| peers[i] = Some(d.from));
     }
 
     fn flush(&mut self) {
@@ -520,13 +567,18 @@ impl Driver {
         mut ctrl: mpsc::UnboundedReceiver<Ctrl>,
     ) -> Summary {
         match self.time {
-            TimeMode::RealTime { speedup } => self.run_realtime(speedup, &mut data, &mut ctrl).await,
+            TimeMode::RealTime { speedup } => {
+                self.run_realtime(speedup, &mut data, &mut ctrl).await
+            }
             TimeMode::Lockstep { timeout, pace } => {
                 self.run_lockstep(timeout, pace, &mut data, &mut ctrl).await
             }
         }
         if self.unsent > 0 {
-            tracing::debug!(unsent = self.unsent, "datagrams not sent (no peer yet, or send error)");
+            tracing::debug!(
+                unsent = self.unsent,
+                "datagrams not sent (no peer yet, or send error)"
+            );
         }
         self.fleet.summary()
     }
@@ -554,7 +606,7 @@ impl Driver {
                 biased;
                 c = ctrl.recv() => {
                     let now = sim_now(&self.fleet);
-                    self.fleet.advance(now);
+                    self.advance(now);
                     if !self.control(c) {
                         return;
                     }
@@ -562,16 +614,16 @@ impl Driver {
                 d = data.recv() => {
                     let Some(d) = d else { return };
                     let now = sim_now(&self.fleet);
-                    self.fleet.advance(now);
+                    self.advance(now);
                     self.ingest(d);
                     while let Ok(d) = data.try_recv() {
                         self.ingest(d);
                     }
-                    self.fleet.advance(now);
+                    self.advance(now);
                 }
                 _ = tokio::time::sleep_until(wall) => {
                     let now = next.max(self.fleet.now());
-                    self.fleet.advance(now);
+                    self.advance(now);
                 }
             }
         }
@@ -591,7 +643,7 @@ impl Driver {
         // that a client's first messages land at t = 0 however long it took to start.
         let heard_all = |d: &Self| d.peers.iter().all(|p| p.is_some());
         let start_deadline = start + timeout.saturating_mul(20).max(Duration::from_secs(5));
-        self.fleet.advance(Duration::ZERO);
+        self.advance(Duration::ZERO);
         let mut pending_peers: Vec<Option<SocketAddr>> = self.peers.clone();
         // Remotes count as "not heard yet": forget them while waiting for clients.
         let heard: Vec<bool> = vec![false; self.peers.len()];
@@ -660,10 +712,10 @@ impl Driver {
                     }
                 }
             }
-            self.fleet.advance(next);
+            self.advance(next);
             self.fleet.count_lockstep_step();
             spins += 1;
-            if spins % 32 == 0 {
+            if spins.is_multiple_of(32) {
                 // Let the socket readers run on a single-threaded runtime.
                 tokio::task::yield_now().await;
             }

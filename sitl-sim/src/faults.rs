@@ -57,13 +57,15 @@ impl FaultSpec {
             ("reorder", self.reorder),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!("fault `{name}` must be a probability in [0, 1] (got {p})"));
+                return Err(format!(
+                    "fault `{name}` must be a probability in [0, 1] (got {p})"
+                ));
             }
         }
-        if let Some((a, b)) = self.link_down {
-            if b <= a {
-                return Err("fault `link_down` must end after it starts".into());
-            }
+        if let Some((a, b)) = self.link_down
+            && b <= a
+        {
+            return Err("fault `link_down` must end after it starts".into());
         }
         Ok(())
     }
@@ -201,11 +203,12 @@ impl<T: Clone> FaultPipe<T> {
             self.now_queue.push_back(item);
             return;
         }
-        if let Some((a, b)) = self.spec.link_down {
-            if now >= a && now < b {
-                self.stats.link_down += 1;
-                return;
-            }
+        if let Some((a, b)) = self.spec.link_down
+            && now >= a
+            && now < b
+        {
+            self.stats.link_down += 1;
+            return;
         }
         // Draw every decision for every item, so that one fault's probability does not
         // shift the random stream of the others.

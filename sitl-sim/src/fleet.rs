@@ -4,8 +4,8 @@
 use crate::faults::{FaultPipe, FaultSpec, FaultStats};
 use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
 use crate::wire::{self, WireStats};
-use mavlink::{MavHeader, Message};
 use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavHeader, Message};
 use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
 use proto::{Vec2, World, v2};
 use std::collections::VecDeque;
@@ -247,7 +247,11 @@ impl Fleet {
                 m.dead = true;
                 m.inbound.clear();
                 m.outbound.clear();
-                tracing::warn!(vehicle = i, t = self.now.as_secs_f64(), "vehicle died: all traffic stops");
+                tracing::warn!(
+                    vehicle = i,
+                    t = self.now.as_secs_f64(),
+                    "vehicle died: all traffic stops"
+                );
             }
         }
     }
@@ -282,20 +286,25 @@ impl Fleet {
                 if m.dead {
                     continue;
                 }
-                if let Some(t) = target {
-                    if t != 0 && t != m.v.config().system_id {
-                        m.frames_for_others += 1;
-                        continue;
-                    }
+                if let Some(t) = target
+                    && t != 0
+                    && t != m.v.config().system_id
+                {
+                    m.frames_for_others += 1;
+                    continue;
                 }
-                if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = &msg {
-                    if sp.target_system == m.v.config().system_id {
-                        // The lock-step gate looks at the wire, before link faults: a lost
-                        // answer must not stall the clock (docs/sitl.md).
-                        m.lock.last_echo_ms = Some(m.lock.last_echo_ms.map_or(sp.time_boot_ms, |e| e.max(sp.time_boot_ms)));
-                        m.lock.opted_in = true;
-                        m.lock.consecutive_timeouts = 0;
-                    }
+                if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) = &msg
+                    && sp.target_system == m.v.config().system_id
+                {
+                    // The lock-step gate looks at the wire, before link faults: a lost
+                    // answer must not stall the clock (docs/sitl.md).
+                    m.lock.last_echo_ms = Some(
+                        m.lock
+                            .last_echo_ms
+                            .map_or(sp.time_boot_ms, |e| e.max(sp.time_boot_ms)),
+                    );
+                    m.lock.opted_in = true;
+                    m.lock.consecutive_timeouts = 0;
                 }
                 hit[i.min(255)] = true;
                 m.inbound.push(now, (h, msg.clone()));
@@ -415,7 +424,10 @@ impl Fleet {
                 tracing::debug!(vehicle = i, "lock-step: no answer to telemetry in time");
                 if m.lock.consecutive_timeouts >= OPT_OUT_AFTER_TIMEOUTS && m.lock.opted_in {
                     m.lock.opted_in = false;
-                    tracing::info!(vehicle = i, "lock-step: client silent, no longer waiting for it");
+                    tracing::info!(
+                        vehicle = i,
+                        "lock-step: client silent, no longer waiting for it"
+                    );
                 }
             }
         }

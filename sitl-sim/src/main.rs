@@ -11,7 +11,10 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
-#[command(version, about = "Simulated PX4 / ArduPilot vehicles speaking MAVLink 2 over UDP")]
+#[command(
+    version,
+    about = "Simulated PX4 / ArduPilot vehicles speaking MAVLink 2 over UDP"
+)]
 struct Args {
     /// Number of vehicles (default: the scenario's n, else 1).
     #[arg(long)]
@@ -110,7 +113,8 @@ struct Args {
 }
 
 fn secs(v: f64, what: &str) -> Result<Duration> {
-    Duration::try_from_secs_f64(v).with_context(|| format!("{what} must be a non-negative number of seconds (got {v})"))
+    Duration::try_from_secs_f64(v)
+        .with_context(|| format!("{what} must be a non-negative number of seconds (got {v})"))
 }
 
 fn build(args: &Args) -> Result<SimConfig> {
@@ -118,10 +122,10 @@ fn build(args: &Args) -> Result<SimConfig> {
         Some(p) => {
             let s = Scenario::load(p)?;
             let mut c = SimConfig::from_scenario(args.flavour, &s)?;
-            if let Some(n) = args.vehicles {
-                if n != s.n {
-                    bail!("--vehicles {n} disagrees with the scenario's n = {}", s.n);
-                }
+            if let Some(n) = args.vehicles
+                && n != s.n
+            {
+                bail!("--vehicles {n} disagrees with the scenario's n = {}", s.n);
             }
             if c.origins.len() != s.n {
                 c.origins.truncate(s.n);
@@ -166,7 +170,7 @@ fn build(args: &Args) -> Result<SimConfig> {
         cfg.model.tau = t;
     }
     if let Some(a) = args.accel_max {
-        if !(a > 0.0) {
+        if a.is_nan() || a <= 0.0 {
             bail!("--accel-max must be > 0 (got {a})");
         }
         cfg.model.a_max = a;
@@ -196,17 +200,28 @@ fn build(args: &Args) -> Result<SimConfig> {
         reorder: args.reorder,
         link_down: match &args.link_down {
             Some(s) => {
-                let (a, b) = s.split_once(':').context("--link-down takes FROM:TO seconds")?;
-                Some((secs(a.trim().parse()?, "--link-down")?, secs(b.trim().parse()?, "--link-down")?))
+                let (a, b) = s
+                    .split_once(':')
+                    .context("--link-down takes FROM:TO seconds")?;
+                Some((
+                    secs(a.trim().parse()?, "--link-down")?,
+                    secs(b.trim().parse()?, "--link-down")?,
+                ))
             }
             None => None,
         },
         die_at: None,
     };
     for vf in &args.vehicle_faults {
-        let (i, json) = vf.split_once('=').context("--vehicle-faults takes I=JSON")?;
-        let i: usize = i.trim().parse().context("--vehicle-faults: bad vehicle index")?;
-        let f: FaultSpec = serde_json::from_str(json).with_context(|| format!("--vehicle-faults {i}: bad JSON"))?;
+        let (i, json) = vf
+            .split_once('=')
+            .context("--vehicle-faults takes I=JSON")?;
+        let i: usize = i
+            .trim()
+            .parse()
+            .context("--vehicle-faults: bad vehicle index")?;
+        let f: FaultSpec = serde_json::from_str(json)
+            .with_context(|| format!("--vehicle-faults {i}: bad JSON"))?;
         cfg.vehicle_faults.push((i, f));
     }
     for k in &args.kill {
@@ -258,7 +273,9 @@ async fn main() -> Result<()> {
             s = sim.wait() => s,
         }
     } else {
-        tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")?;
+        tokio::signal::ctrl_c()
+            .await
+            .context("waiting for Ctrl-C")?;
         sim.stop().await
     };
     let json = serde_json::to_string_pretty(&summary)?;

@@ -487,10 +487,12 @@ impl Vehicle {
         if !self.ready(self.t) {
             next = next.min(self.cfg.boot_delay);
         }
-        if self.armed && self.mode == Mode::Offboard && self.cfg.flavour == Flavour::Px4 {
-            if let Some(l) = self.last_sp {
-                next = next.min(l + self.cfg.offboard_loss_timeout);
-            }
+        if self.armed
+            && self.mode == Mode::Offboard
+            && self.cfg.flavour == Flavour::Px4
+            && let Some(l) = self.last_sp
+        {
+            next = next.min(l + self.cfg.offboard_loss_timeout);
         }
         if let (Some(at), Control::Velocity(_)) = (self.guided_vel_at, self.control) {
             next = next.min(at + self.cfg.guided_timeout);
@@ -498,7 +500,9 @@ impl Vehicle {
         if self.armed && self.on_ground {
             match self.touchdown_at {
                 Some(td) => next = next.min(td + self.prof.land_disarm_delay),
-                None if !self.took_off => next = next.min(self.armed_at + self.prof.preflight_disarm),
+                None if !self.took_off => {
+                    next = next.min(self.armed_at + self.prof.preflight_disarm)
+                }
                 None => {}
             }
         }
@@ -526,7 +530,9 @@ impl Vehicle {
         self.run_timers(now);
         for k in 0..Stream::ALL.len() {
             let s = Stream::ALL[k];
-            let Some(iv) = self.streams[k].0 else { continue };
+            let Some(iv) = self.streams[k].0 else {
+                continue;
+            };
             if self.streams[k].1 > now {
                 continue;
             }
@@ -606,7 +612,10 @@ impl Vehicle {
 
     fn ack(&mut self, command: MavCmd, result: MavResult) {
         self.outbox
-            .push_back(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }));
+            .push_back(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command,
+                result,
+            }));
     }
 
     /// STATUSTEXT as the autopilot sends it: PX4 forwards them only once it has heard a GCS.
@@ -614,10 +623,11 @@ impl Vehicle {
         if self.cfg.flavour == Flavour::Px4 && !self.gcs_heard {
             return;
         }
-        self.outbox.push_back(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity,
-            text: text.into(),
-        }));
+        self.outbox
+            .push_back(MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity,
+                text: text.into(),
+            }));
     }
 
     fn set_mode(&mut self, now: Duration, mode: Mode) {
@@ -646,8 +656,12 @@ impl Vehicle {
             Mode::Rtl => {
                 if !self.on_ground {
                     let d = pos[0].hypot(pos[1]);
-                    let alt = (-pos[2])
-                        .max(self.prof.rtl_min_alt.max(d.min(self.prof.rtl_max_alt)).min(self.prof.rtl_max_alt));
+                    let alt = (-pos[2]).max(
+                        self.prof
+                            .rtl_min_alt
+                            .max(d.min(self.prof.rtl_max_alt))
+                            .min(self.prof.rtl_max_alt),
+                    );
                     self.control = Control::Rtl {
                         alt,
                         phase: RtlPhase::Climb,
@@ -752,7 +766,10 @@ impl Vehicle {
                 if needs_position && !self.ready(now) {
                     return Err((
                         MavResult::MAV_RESULT_FAILED,
-                        Some(format!("Mode change to {} failed: requires position", mode.name(Flavour::ArduPilot))),
+                        Some(format!(
+                            "Mode change to {} failed: requires position",
+                            mode.name(Flavour::ArduPilot)
+                        )),
                     ));
                 }
                 if mode == Mode::Mission {
@@ -771,7 +788,11 @@ impl Vehicle {
         let px4 = self.cfg.flavour == Flavour::Px4;
         let rejected_nan = |v: &mut Self| {
             v.stats.non_finite += 1;
-            if px4 { MAV_RESULT_DENIED } else { MAV_RESULT_FAILED }
+            if px4 {
+                MAV_RESULT_DENIED
+            } else {
+                MAV_RESULT_FAILED
+            }
         };
         match c.command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
@@ -792,7 +813,8 @@ impl Vehicle {
                 if !(c.param1.is_finite() && c.param2.is_finite()) {
                     return rejected_nan(self);
                 }
-                let Some(mode) = Mode::from_do_set_mode(self.cfg.flavour, c.param1, c.param2, c.param3)
+                let Some(mode) =
+                    Mode::from_do_set_mode(self.cfg.flavour, c.param1, c.param2, c.param3)
                 else {
                     return if px4 {
                         MAV_RESULT_TEMPORARILY_REJECTED
@@ -841,10 +863,12 @@ impl Vehicle {
                 match Stream::from_msg_id(c.param1 as u32) {
                     Some(s) => {
                         let iv = self.streams[s as usize].0;
-                        self.outbox.push_back(MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                            interval_us: iv.map(|d| d.as_micros() as i32).unwrap_or(-1),
-                            message_id: s.msg_id() as u16,
-                        }));
+                        self.outbox.push_back(MavMessage::MESSAGE_INTERVAL(
+                            MESSAGE_INTERVAL_DATA {
+                                interval_us: iv.map(|d| d.as_micros() as i32).unwrap_or(-1),
+                                message_id: s.msg_id() as u16,
+                            },
+                        ));
                         MAV_RESULT_ACCEPTED
                     }
                     None => MAV_RESULT_DENIED,
@@ -913,7 +937,10 @@ impl Vehicle {
     }
 
     fn set_mode_message(&mut self, now: Duration, m: &SET_MODE_DATA) {
-        if !m.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) {
+        if !m
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        {
             return;
         }
         let mode = Mode::decode(self.cfg.flavour, m.custom_mode);
@@ -970,10 +997,16 @@ impl Vehicle {
             }
             Flavour::ArduPilot => {
                 if !self.ready(now) {
-                    self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Arm: Need Position Estimate");
+                    self.text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Arm: Need Position Estimate",
+                    );
                     return MAV_RESULT_FAILED;
                 }
-                if matches!(self.mode, Mode::Rtl | Mode::Land | Mode::Brake | Mode::Mission) {
+                if matches!(
+                    self.mode,
+                    Mode::Rtl | Mode::Land | Mode::Brake | Mode::Mission
+                ) {
                     self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Arm: Mode not armable");
                     return MAV_RESULT_FAILED;
                 }
@@ -1003,11 +1036,17 @@ impl Vehicle {
         if !self.on_ground && !force {
             return match self.cfg.flavour {
                 Flavour::Px4 => {
-                    self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Disarming denied: not landed");
+                    self.text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Disarming denied: not landed",
+                    );
                     MavResult::MAV_RESULT_DENIED
                 }
                 Flavour::ArduPilot => {
-                    self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Rejecting disarm: not landed");
+                    self.text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        "Rejecting disarm: not landed",
+                    );
                     MavResult::MAV_RESULT_FAILED
                 }
             };
@@ -1096,30 +1135,50 @@ impl Vehicle {
             MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => (true, false),
             MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED => (true, true),
             _ => {
-                tracing::debug!(sys = self.cfg.system_id, ?frame, "set-point frame not supported");
+                tracing::debug!(
+                    sys = self.cfg.system_id,
+                    ?frame,
+                    "set-point frame not supported"
+                );
                 return false;
             }
         };
         let mut u = TargetUse::from_mask(sp.type_mask.bits());
         if self.cfg.flavour == Flavour::ArduPilot {
             // ArduPilot takes position, velocity and acceleration only on all axes at once.
-            let all = |a: [bool; 3]| if a.iter().all(|&b| b) { [true; 3] } else { [false; 3] };
+            let all = |a: [bool; 3]| {
+                if a.iter().all(|&b| b) {
+                    [true; 3]
+                } else {
+                    [false; 3]
+                }
+            };
             u.pos = all(u.pos);
             u.vel = all(u.vel);
             u.acc = all(u.acc);
         }
         let p = [sp.x, sp.y, sp.z];
         let v = [sp.vx, sp.vy, sp.vz];
-        let used_finite = (0..3).all(|i| (!u.pos[i] || p[i].is_finite()) && (!u.vel[i] || v[i].is_finite()))
+        let used_finite = (0..3)
+            .all(|i| (!u.pos[i] || p[i].is_finite()) && (!u.vel[i] || v[i].is_finite()))
             && (!u.yaw || sp.yaw.is_finite())
             && (!u.yaw_rate || sp.yaw_rate.is_finite());
         if !used_finite {
             self.stats.non_finite += 1;
-            tracing::debug!(sys = self.cfg.system_id, "set-point with a non-finite field rejected");
+            tracing::debug!(
+                sys = self.cfg.system_id,
+                "set-point with a non-finite field rejected"
+            );
             return false;
         }
         let (s, c) = self.yaw.sin_cos();
-        let rot = |x: f64, y: f64| if body { (c * x - s * y, s * x + c * y) } else { (x, y) };
+        let rot = |x: f64, y: f64| {
+            if body {
+                (c * x - s * y, s * x + c * y)
+            } else {
+                (x, y)
+            }
+        };
         let (px, py) = rot(f64::from(p[0]), f64::from(p[1]));
         let (vx, vy) = rot(f64::from(v[0]), f64::from(v[1]));
         let mut pos = [px, py, f64::from(p[2])];
@@ -1212,21 +1271,32 @@ impl Vehicle {
             };
             if lost {
                 self.stats.failsafes += 1;
-                self.text(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe activated: offboard signal lost");
-                tracing::info!(sys = self.cfg.system_id, t = now.as_secs_f64(), "offboard lost: RTL");
-                let fallback = if self.ready(now) { Mode::Rtl } else { Mode::Land };
+                self.text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    "Failsafe activated: offboard signal lost",
+                );
+                tracing::info!(
+                    sys = self.cfg.system_id,
+                    t = now.as_secs_f64(),
+                    "offboard lost: RTL"
+                );
+                let fallback = if self.ready(now) {
+                    Mode::Rtl
+                } else {
+                    Mode::Land
+                };
                 self.set_mode(now, fallback);
                 if self.on_ground {
                     self.control = Control::Ground;
                 }
             }
         }
-        if let (Some(at), Control::Velocity(_)) = (self.guided_vel_at, self.control) {
-            if now >= at + self.cfg.guided_timeout {
-                // GUID_TIMEOUT: stop and hold, staying in GUIDED.
-                self.control = Control::Velocity([0.0; 3]);
-                self.guided_vel_at = None;
-            }
+        if let (Some(at), Control::Velocity(_)) = (self.guided_vel_at, self.control)
+            && now >= at + self.cfg.guided_timeout
+        {
+            // GUID_TIMEOUT: stop and hold, staying in GUIDED.
+            self.control = Control::Velocity([0.0; 3]);
+            self.guided_vel_at = None;
         }
         if self.armed && self.on_ground {
             let disarm = match self.touchdown_at {
@@ -1238,10 +1308,17 @@ impl Vehicle {
                 }
             };
             if disarm {
-                tracing::info!(sys = self.cfg.system_id, t = now.as_secs_f64(), "auto-disarm on the ground");
+                tracing::info!(
+                    sys = self.cfg.system_id,
+                    t = now.as_secs_f64(),
+                    "auto-disarm on the ground"
+                );
                 self.do_disarm(now);
                 if self.cfg.flavour == Flavour::Px4 {
-                    self.text(MavSeverity::MAV_SEVERITY_INFO, "Disarmed by auto preflight disarming");
+                    self.text(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        "Disarmed by auto preflight disarming",
+                    );
                 }
             }
         }
@@ -1266,9 +1343,8 @@ impl Vehicle {
         let m = self.cfg.model;
         let kp = m.kp;
         let p = self.pos;
-        let toward = |target: [f64; 3]| -> [f64; 3] {
-            std::array::from_fn(|i| kp * (target[i] - p[i]))
-        };
+        let toward =
+            |target: [f64; 3]| -> [f64; 3] { std::array::from_fn(|i| kp * (target[i] - p[i])) };
         match self.control {
             Control::Ground | Control::Fall => [0.0; 3],
             Control::Hold(t) => toward(t),
@@ -1289,7 +1365,8 @@ impl Vehicle {
                     let ramp = if self.prof.takeoff_ramp.is_zero() {
                         1.0
                     } else {
-                        ((self.t - lift_at).as_secs_f64() / self.prof.takeoff_ramp.as_secs_f64()).min(1.0)
+                        ((self.t - lift_at).as_secs_f64() / self.prof.takeoff_ramp.as_secs_f64())
+                            .min(1.0)
                     };
                     let limit = (self.prof.takeoff_speed * ramp).max(0.1);
                     v[2] = (1.5 * (-alt - p[2])).max(-limit);
@@ -1330,14 +1407,30 @@ impl Vehicle {
                 self.control = Control::Hold(hold);
                 if self.cfg.flavour == Flavour::Px4 && self.mode == Mode::Takeoff {
                     self.mode = Mode::Loiter;
-                    tracing::info!(sys = self.cfg.system_id, t = t.as_secs_f64(), "takeoff complete");
+                    tracing::info!(
+                        sys = self.cfg.system_id,
+                        t = t.as_secs_f64(),
+                        "takeoff complete"
+                    );
                 }
             }
-            Control::Rtl { alt, phase: RtlPhase::Climb } if -self.pos[2] >= alt - 0.2 => {
-                self.control = Control::Rtl { alt, phase: RtlPhase::Return };
+            Control::Rtl {
+                alt,
+                phase: RtlPhase::Climb,
+            } if -self.pos[2] >= alt - 0.2 => {
+                self.control = Control::Rtl {
+                    alt,
+                    phase: RtlPhase::Return,
+                };
             }
-            Control::Rtl { alt, phase: RtlPhase::Return } if self.pos[0].hypot(self.pos[1]) < 0.2 => {
-                self.control = Control::Rtl { alt, phase: RtlPhase::Land };
+            Control::Rtl {
+                alt,
+                phase: RtlPhase::Return,
+            } if self.pos[0].hypot(self.pos[1]) < 0.2 => {
+                self.control = Control::Rtl {
+                    alt,
+                    phase: RtlPhase::Land,
+                };
             }
             _ => {}
         }
@@ -1384,9 +1477,9 @@ impl Vehicle {
                 *d *= lim / n;
             }
         }
-        for i in 0..3 {
-            self.acc[i] = dv[i] / dt;
-            self.vel[i] += dv[i];
+        for (i, d) in dv.iter().enumerate() {
+            self.acc[i] = d / dt;
+            self.vel[i] += d;
             self.pos[i] += self.vel[i] * dt;
         }
 
@@ -1424,7 +1517,8 @@ impl Vehicle {
         match self.mode {
             Mode::Offboard => f |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED,
             Mode::Takeoff | Mode::Loiter | Mode::Mission | Mode::Rtl | Mode::Land => {
-                f |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+                f |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
+                    | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
             }
             _ => f |= MavModeFlag::MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
         }
@@ -1437,9 +1531,11 @@ impl Vehicle {
         } else {
             match self.control {
                 Control::Takeoff { .. } => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
-                Control::Land { .. } | Control::Rtl { phase: RtlPhase::Land, .. } => {
-                    MavLandedState::MAV_LANDED_STATE_LANDING
-                }
+                Control::Land { .. }
+                | Control::Rtl {
+                    phase: RtlPhase::Land,
+                    ..
+                } => MavLandedState::MAV_LANDED_STATE_LANDING,
                 _ => MavLandedState::MAV_LANDED_STATE_IN_AIR,
             }
         }
@@ -1485,7 +1581,9 @@ impl Vehicle {
                 base_mode: self.base_mode(),
                 system_status: if self.armed {
                     MavState::MAV_STATE_ACTIVE
-                } else if self.cfg.flavour == Flavour::ArduPilot && now < Duration::from_secs(1).min(self.cfg.boot_delay) {
+                } else if self.cfg.flavour == Flavour::ArduPilot
+                    && now < Duration::from_secs(1).min(self.cfg.boot_delay)
+                {
                     MavState::MAV_STATE_BOOT
                 } else {
                     MavState::MAV_STATE_STANDBY

@@ -101,7 +101,10 @@ impl Rig {
     }
 
     fn arm(&mut self) -> MavResult {
-        self.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0., 0., 0., 0., 0., 0.])
+        self.cmd(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0., 0., 0., 0., 0., 0.],
+        )
     }
 
     fn mode(&mut self, m: Mode) -> MavResult {
@@ -159,7 +162,13 @@ impl Rig {
         self.out
             .iter()
             .filter_map(|(_, m)| match m {
-                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").trim_end_matches('\0').to_owned()),
+                MavMessage::STATUSTEXT(t) => Some(
+                    t.text
+                        .to_str()
+                        .unwrap_or("")
+                        .trim_end_matches('\0')
+                        .to_owned(),
+                ),
                 _ => None,
             })
             .collect()
@@ -208,7 +217,11 @@ impl Rig {
             }
         }
         self.run_for(15.0);
-        assert!((self.alt() - f64::from(alt)).abs() < 0.2, "alt {}", self.alt());
+        assert!(
+            (self.alt() - f64::from(alt)).abs() < 0.2,
+            "alt {}",
+            self.alt()
+        );
     }
 }
 
@@ -226,9 +239,15 @@ fn px4_streams_at_default_rates_without_request() {
     assert_eq!(hb, 10);
     let first_lpn = r.first_time(is_lpn).unwrap();
     assert!(first_lpn >= s(0.4) && first_lpn <= s(0.6), "{first_lpn:?}");
-    let first_hb = r.first_time(|m| matches!(m, MavMessage::HEARTBEAT(_))).unwrap();
+    let first_hb = r
+        .first_time(|m| matches!(m, MavMessage::HEARTBEAT(_)))
+        .unwrap();
     assert!(first_hb >= s(1.3) && first_hb <= s(1.5), "{first_hb:?}");
-    let Some((_, MavMessage::HEARTBEAT(h))) = r.out.iter().find(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_))) else {
+    let Some((_, MavMessage::HEARTBEAT(h))) = r
+        .out
+        .iter()
+        .find(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+    else {
         unreachable!()
     };
     assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
@@ -248,7 +267,10 @@ fn ardupilot_sends_positions_only_when_asked_and_once_estimated() {
     // An unknown stream is denied; -1 turns a stream off.
     assert_eq!(r.interval(9999, 1.0), MavResult::MAV_RESULT_DENIED);
     assert_eq!(
-        r.cmd(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, [32.0, -1.0, 0., 0., 0., 0., 0.]),
+        r.cmd(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [32.0, -1.0, 0., 0., 0., 0., 0.]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
     r.run_for(2.0);
@@ -261,14 +283,22 @@ fn arming_waits_for_the_position_estimate() {
     r.gcs_heartbeat();
     r.run_to(s(2.0));
     assert_eq!(r.arm(), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    assert!(r.texts().iter().any(|t| t.contains("Resolve system health failures")));
+    assert!(
+        r.texts()
+            .iter()
+            .any(|t| t.contains("Resolve system health failures"))
+    );
     r.run_to(s(4.0));
     assert_eq!(r.arm(), MavResult::MAV_RESULT_ACCEPTED);
 
     let mut a = Rig::new(Flavour::ArduPilot);
     a.run_to(s(1.0));
     assert_eq!(a.arm(), MavResult::MAV_RESULT_FAILED);
-    assert!(a.texts().iter().any(|t| t.contains("Need Position Estimate")));
+    assert!(
+        a.texts()
+            .iter()
+            .any(|t| t.contains("Need Position Estimate"))
+    );
     a.run_to(s(5.5));
     assert_eq!(a.arm(), MavResult::MAV_RESULT_ACCEPTED);
 }
@@ -295,11 +325,21 @@ fn px4_offboard_needs_a_setpoint_stream() {
     // Armed in Hold without set-points: the switch is refused with a STATUSTEXT.
     assert_eq!(r.mode(Mode::Loiter), MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(r.arm(), MavResult::MAV_RESULT_ACCEPTED);
-    assert_eq!(r.mode(Mode::Offboard), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    assert!(r.texts().iter().any(|t| t == "Switching to Offboard is currently not available"));
+    assert_eq!(
+        r.mode(Mode::Offboard),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    assert!(
+        r.texts()
+            .iter()
+            .any(|t| t == "Switching to Offboard is currently not available")
+    );
     // After about a second of 10 Hz set-points: accepted.
     r.stream_vel([0.0, 0.0, -1.0], 10.0, 0.5);
-    assert_eq!(r.mode(Mode::Offboard), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(
+        r.mode(Mode::Offboard),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
     r.stream_vel([0.0, 0.0, -1.0], 10.0, 0.6);
     assert_eq!(r.mode(Mode::Offboard), MavResult::MAV_RESULT_ACCEPTED);
     r.stream_vel([0.0, 0.0, -1.0], 10.0, 3.0);
@@ -329,7 +369,10 @@ fn px4_offboard_loss_fails_safe_to_rtl_after_com_of_loss_t() {
         .map(|(t, _)| *t)
         .expect("failsafe announced");
     let dt = (fs - last).as_secs_f64();
-    assert!((0.9..=1.1).contains(&dt), "failsafe {dt} s after the last set-point");
+    assert!(
+        (0.9..=1.1).contains(&dt),
+        "failsafe {dt} s after the last set-point"
+    );
     // It returns, lands and disarms.
     r.run_for(60.0);
     let snap = r.v.snapshot();
@@ -352,7 +395,10 @@ fn px4_takeoff_disarmed_waits_then_climbs_to_loiter() {
     let mut r = Rig::new(Flavour::Px4);
     r.run_to(s(4.0));
     assert_eq!(
-        r.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., f32::NAN]),
+        r.cmd(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0., 0., 0., 0., 0., 0., f32::NAN]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert_eq!(r.v.snapshot().mode, Mode::Takeoff);
@@ -372,7 +418,10 @@ fn px4_takeoff_disarmed_waits_then_climbs_to_loiter() {
     assert!((5.0..=9.0).contains(&dt), "loiter {dt} s after arming");
     assert!((r.alt() - 2.5).abs() < 0.15, "{}", r.alt());
     // NAV_LAND is accepted even disarmed, and here lands and disarms.
-    assert_eq!(r.cmd(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        r.cmd(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     r.run_for(10.0);
     assert!(!r.v.snapshot().armed);
 }
@@ -425,7 +474,10 @@ fn ardupilot_velocity_response_and_guid_timeout() {
     let cmd = 1.0f64.hypot(0.5);
     r.run_for(1.2);
     let frac = r.speed_h() / cmd;
-    assert!((0.85..=0.95).contains(&frac), "{frac} of the command after 1.2 s");
+    assert!(
+        (0.85..=0.95).contains(&frac),
+        "{frac} of the command after 1.2 s"
+    );
     r.run_for(1.6); // 2.8 s after the set-point
     assert!((r.speed_h() / cmd - 1.0).abs() < 0.02);
     assert!((r.alt() - 5.0).abs() < 0.05);
@@ -490,7 +542,10 @@ fn ardupilot_mode_change_sends_a_heartbeat_at_once_and_set_mode_has_no_ack() {
     }));
     let new: Vec<_> = r.out[before..].iter().map(|(_, m)| m.clone()).collect();
     assert!(new.iter().all(|m| !matches!(m, MavMessage::COMMAND_ACK(_))));
-    assert!(new.iter().any(|m| matches!(m, MavMessage::HEARTBEAT(h) if h.custom_mode == 4)));
+    assert!(
+        new.iter()
+            .any(|m| matches!(m, MavMessage::HEARTBEAT(h) if h.custom_mode == 4))
+    );
 
     let mut p = Rig::new(Flavour::Px4);
     p.run_to(s(1.0));
@@ -509,35 +564,66 @@ fn setpoint_frames_masks_nan_and_targets() {
     r.airborne(5.0);
     let before = r.v.stats();
     // Global frames are not local set-points.
-    r.sp(proto::autopilot::type_mask::VELOCITY, MavFrame::MAV_FRAME_GLOBAL_INT, [0.0; 3], [1.0, 0.0, 0.0], 0.0);
+    r.sp(
+        proto::autopilot::type_mask::VELOCITY,
+        MavFrame::MAV_FRAME_GLOBAL_INT,
+        [0.0; 3],
+        [1.0, 0.0, 0.0],
+        0.0,
+    );
     // NaN in a used field.
     r.vel([f32::NAN, 0.0, 0.0]);
     assert_eq!(r.v.stats().setpoints_ignored, before.setpoints_ignored + 2);
     assert_eq!(r.v.stats().non_finite, before.non_finite + 1);
     // Another system's target.
-    r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
-        vx: 1.0,
-        type_mask: PositionTargetTypemask::from_bits_truncate(proto::autopilot::type_mask::VELOCITY),
-        target_system: 7,
-        target_component: 1,
-        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-        ..Default::default()
-    }));
+    r.send(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+        SET_POSITION_TARGET_LOCAL_NED_DATA {
+            vx: 1.0,
+            type_mask: PositionTargetTypemask::from_bits_truncate(
+                proto::autopilot::type_mask::VELOCITY,
+            ),
+            target_system: 7,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            ..Default::default()
+        },
+    ));
     r.run_for(2.0);
     assert!(r.speed_h() < 1e-6);
     // Body frame: turn to face east, then "forward" is east.
-    r.sp(proto::autopilot::type_mask::POSITION_YAW, MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, -5.0], [0.0; 3], std::f32::consts::FRAC_PI_2);
+    r.sp(
+        proto::autopilot::type_mask::POSITION_YAW,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [0.0, 0.0, -5.0],
+        [0.0; 3],
+        std::f32::consts::FRAC_PI_2,
+    );
     r.run_for(5.0);
     assert!((r.v.snapshot().yaw - std::f64::consts::FRAC_PI_2).abs() < 0.01);
-    r.sp(proto::autopilot::type_mask::VELOCITY, MavFrame::MAV_FRAME_BODY_NED, [0.0; 3], [1.0, 0.0, 0.0], 0.0);
+    r.sp(
+        proto::autopilot::type_mask::VELOCITY,
+        MavFrame::MAV_FRAME_BODY_NED,
+        [0.0; 3],
+        [1.0, 0.0, 0.0],
+        0.0,
+    );
     r.run_for(2.0);
     let v = r.v.snapshot().vel_ned;
     assert!(v[1] > 0.9 && v[0].abs() < 0.05, "{v:?}");
     // Position + velocity.
-    r.sp(proto::autopilot::type_mask::POSITION, MavFrame::MAV_FRAME_LOCAL_NED, [3.0, 4.0, -6.0], [0.0; 3], 0.0);
+    r.sp(
+        proto::autopilot::type_mask::POSITION,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [3.0, 4.0, -6.0],
+        [0.0; 3],
+        0.0,
+    );
     r.run_for(15.0);
     let p = r.v.snapshot().pos_ned;
-    assert!((p[0] - 3.0).abs() < 0.05 && (p[1] - 4.0).abs() < 0.05 && (p[2] + 6.0).abs() < 0.05, "{p:?}");
+    assert!(
+        (p[0] - 3.0).abs() < 0.05 && (p[1] - 4.0).abs() < 0.05 && (p[2] + 6.0).abs() < 0.05,
+        "{p:?}"
+    );
 }
 
 #[test]
@@ -549,18 +635,37 @@ fn px4_mixes_axes_ardupilot_does_not() {
     p.stream_vel([0.0; 3], 10.0, 1.2);
     assert_eq!(p.mode(Mode::Offboard), MavResult::MAV_RESULT_ACCEPTED);
     for _ in 0..40 {
-        p.sp(mask, MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, -4.0], [0.5, 0.0, 0.0], 0.0);
+        p.sp(
+            mask,
+            MavFrame::MAV_FRAME_LOCAL_NED,
+            [0.0, 0.0, -4.0],
+            [0.5, 0.0, 0.0],
+            0.0,
+        );
         p.run_for(0.1);
     }
     let s = p.v.snapshot();
-    assert!((s.vel_ned[0] - 0.5).abs() < 0.05 && (s.pos_ned[2] + 4.0).abs() < 0.2, "{s:?}");
+    assert!(
+        (s.vel_ned[0] - 0.5).abs() < 0.05 && (s.pos_ned[2] + 4.0).abs() < 0.2,
+        "{s:?}"
+    );
     // ArduPilot: a partial position is no position; velocity on all axes is still used.
     let mut a = Rig::new(Flavour::ArduPilot);
     a.airborne(3.0);
     let mask_a = 0x0DC7 & !0x4; // z position and all velocities
-    a.sp(mask_a, MavFrame::MAV_FRAME_LOCAL_NED, [0.0, 0.0, -4.0], [0.5, 0.0, 0.0], 0.0);
+    a.sp(
+        mask_a,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [0.0, 0.0, -4.0],
+        [0.5, 0.0, 0.0],
+        0.0,
+    );
     a.run_for(2.0);
-    assert!((a.alt() - 3.0).abs() < 0.05, "z position ignored: {}", a.alt());
+    assert!(
+        (a.alt() - 3.0).abs() < 0.05,
+        "z position ignored: {}",
+        a.alt()
+    );
 }
 
 #[test]
@@ -568,25 +673,43 @@ fn requests_answer_with_the_message_after_the_ack() {
     let mut r = Rig::new(Flavour::Px4);
     r.run_to(s(1.0));
     assert_eq!(
-        r.cmd(MavCmd::MAV_CMD_REQUEST_MESSAGE, [242.0, 0., 0., 0., 0., 0., 0.]),
+        r.cmd(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [242.0, 0., 0., 0., 0., 0., 0.]
+        ),
         MavResult::MAV_RESULT_FAILED,
         "no home before the estimate"
     );
     assert_eq!(
-        r.cmd(MavCmd::MAV_CMD_REQUEST_MESSAGE, [148.0, 0., 0., 0., 0., 0., 0.]),
+        r.cmd(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [148.0, 0., 0., 0., 0., 0., 0.]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
-    assert!(matches!(r.out.last().unwrap().1, MavMessage::AUTOPILOT_VERSION(_)));
+    assert!(matches!(
+        r.out.last().unwrap().1,
+        MavMessage::AUTOPILOT_VERSION(_)
+    ));
     r.run_to(s(4.0));
     assert_eq!(
-        r.cmd(MavCmd::MAV_CMD_REQUEST_MESSAGE, [242.0, 0., 0., 0., 0., 0., 0.]),
+        r.cmd(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [242.0, 0., 0., 0., 0., 0., 0.]
+        ),
         MavResult::MAV_RESULT_ACCEPTED
     );
     let MavMessage::HOME_POSITION(h) = &r.out.last().unwrap().1 else {
         panic!("HOME_POSITION follows its ACK")
     };
-    assert_eq!(h.latitude, (GeoPoint::PX4_DEFAULT.lat_deg * 1e7).round() as i32);
-    assert_eq!(r.cmd(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [1.0; 7]), MavResult::MAV_RESULT_UNSUPPORTED);
+    assert_eq!(
+        h.latitude,
+        (GeoPoint::PX4_DEFAULT.lat_deg * 1e7).round() as i32
+    );
+    assert_eq!(
+        r.cmd(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [1.0; 7]),
+        MavResult::MAV_RESULT_UNSUPPORTED
+    );
     assert_eq!(
         r.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [f32::NAN; 7]),
         MavResult::MAV_RESULT_DENIED

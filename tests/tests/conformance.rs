@@ -35,7 +35,10 @@ impl Rig {
                 return None;
             }
             let client = Client::connect(t);
-            assert!(client.wait_peer(10.0), "nothing heard from the external autopilot");
+            assert!(
+                client.wait_peer(10.0),
+                "nothing heard from the external autopilot"
+            );
             client.start_heartbeats();
             return Some(Rig { client, _sim: None });
         }
@@ -79,22 +82,37 @@ fn hb_ok(c: &Client) {
     let first = c
         .wait_for(m, 3.0, |m| matches!(m, MavMessage::HEARTBEAT(_)))
         .expect("heartbeat");
-    let MavMessage::HEARTBEAT(h) = first.msg else { unreachable!() };
+    let MavMessage::HEARTBEAT(h) = first.msg else {
+        unreachable!()
+    };
     assert_eq!(h.mavtype, MavType::MAV_TYPE_QUADROTOR);
     assert_eq!(Flavour::from_mav_autopilot(h.autopilot), Some(c.flavour()));
-    assert!(h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED));
-    assert!(Mode::decode(c.flavour(), h.custom_mode).is_some(), "custom_mode {}", h.custom_mode);
+    assert!(
+        h.base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    );
+    assert!(
+        Mode::decode(c.flavour(), h.custom_mode).is_some(),
+        "custom_mode {}",
+        h.custom_mode
+    );
     assert_eq!(first.header.component_id, 1);
     // 1 Hz over 10 s of vehicle time.
     let m = c.mark();
     c.sleep(10.0);
-    let n = c.since(m).iter().filter(|r| matches!(r.msg, MavMessage::HEARTBEAT(_))).count();
+    let n = c
+        .since(m)
+        .iter()
+        .filter(|r| matches!(r.msg, MavMessage::HEARTBEAT(_)))
+        .count();
     assert!((9..=11).contains(&n), "{n} heartbeats in 10 s");
 }
 
 #[test]
 fn px4_heartbeat_and_default_streams() {
-    let Some(rig) = Rig::start(Flavour::Px4) else { return };
+    let Some(rig) = Rig::start(Flavour::Px4) else {
+        return;
+    };
     let c = &rig.client;
     hb_ok(c);
     // LOCAL_POSITION_NED streams at 30 Hz without any request.
@@ -103,18 +121,29 @@ fn px4_heartbeat_and_default_streams() {
     let hz = c.rate(m, ids::LOCAL_POSITION_NED);
     assert!((hz - 30.0).abs() <= 3.0, "LOCAL_POSITION_NED at {hz} Hz");
     // SET_MESSAGE_INTERVAL changes it.
-    assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, 50.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_interval(ids::LOCAL_POSITION_NED, 50.0),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     c.sleep(0.5);
     let m = c.mark();
     c.sleep(5.0);
     let hz = c.rate(m, ids::LOCAL_POSITION_NED);
-    assert!((hz - 50.0).abs() <= 5.0, "LOCAL_POSITION_NED at {hz} Hz after the request");
-    assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, 30.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(
+        (hz - 50.0).abs() <= 5.0,
+        "LOCAL_POSITION_NED at {hz} Hz after the request"
+    );
+    assert_eq!(
+        c.set_interval(ids::LOCAL_POSITION_NED, 30.0),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
 }
 
 #[test]
 fn ardupilot_heartbeat_and_requested_streams() {
-    let Some(rig) = Rig::start(Flavour::ArduPilot) else { return };
+    let Some(rig) = Rig::start(Flavour::ArduPilot) else {
+        return;
+    };
     let c = &rig.client;
     hb_ok(c);
     assert!(c.wait_ready(60.0), "position estimate never ready");
@@ -122,10 +151,17 @@ fn ardupilot_heartbeat_and_requested_streams() {
         // Nothing is streamed before it is asked for (on a real vehicle a GCS may have asked).
         let m = c.mark();
         c.sleep(2.0);
-        assert!(c.since(m).iter().all(|r| !matches!(r.msg, MavMessage::LOCAL_POSITION_NED(_))));
+        assert!(
+            c.since(m)
+                .iter()
+                .all(|r| !matches!(r.msg, MavMessage::LOCAL_POSITION_NED(_)))
+        );
     }
     for hz in [10.0, 50.0] {
-        assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, hz), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert_eq!(
+            c.set_interval(ids::LOCAL_POSITION_NED, hz),
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
         c.sleep(0.5);
         let m = c.mark();
         c.sleep(5.0);
@@ -133,23 +169,40 @@ fn ardupilot_heartbeat_and_requested_streams() {
         assert!((got - hz).abs() <= 0.1 * hz, "asked {hz} Hz, got {got}");
     }
     // A message it cannot stream is denied.
-    assert_eq!(c.set_interval(12_345, 1.0), Some(MavResult::MAV_RESULT_DENIED));
+    assert_eq!(
+        c.set_interval(12_345, 1.0),
+        Some(MavResult::MAV_RESULT_DENIED)
+    );
 }
 
 #[test]
 fn px4_offboard_rules_and_loss_failsafe() {
-    let Some(rig) = Rig::start(Flavour::Px4) else { return };
+    let Some(rig) = Rig::start(Flavour::Px4) else {
+        return;
+    };
     let c = &rig.client;
     assert!(c.wait_ready(30.0));
     c.sleep(1.0);
     // Disarmed, no set-points: the switch is accepted, arming is not.
-    assert_eq!(c.set_mode(Mode::Offboard), Some(MavResult::MAV_RESULT_ACCEPTED));
-    assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+    assert_eq!(
+        c.set_mode(Mode::Offboard),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        c.arm(true),
+        Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+    );
     // Armed in Hold without set-points: refused, and said so.
-    assert_eq!(c.set_mode(Mode::Loiter), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_mode(Mode::Loiter),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     let m = c.mark();
-    assert_eq!(c.set_mode(Mode::Offboard), Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED));
+    assert_eq!(
+        c.set_mode(Mode::Offboard),
+        Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+    );
     assert!(
         c.wait_for(m, 1.0, |m| matches!(m, MavMessage::STATUSTEXT(t)
             if t.text.to_str().unwrap_or("").contains("Offboard is currently not available")))
@@ -158,7 +211,10 @@ fn px4_offboard_rules_and_loss_failsafe() {
     );
     // After about a second of set-points at 10 Hz the switch is accepted.
     c.stream_velocity([0.0, 0.0, 0.0], 10.0, 1.5);
-    assert_eq!(c.set_mode(Mode::Offboard), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_mode(Mode::Offboard),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     c.stream_velocity([0.0, 0.0, -1.0], 20.0, 3.0);
     let last = c.stream_velocity([0.0, 0.0, 0.0], 20.0, 1.0);
     let alt = -c.last_position().unwrap().z;
@@ -166,14 +222,24 @@ fn px4_offboard_rules_and_loss_failsafe() {
     let m = c.mark();
     // Set-points stop: failsafe after COM_OF_LOSS_T = 1 s, then RTL in the heartbeat.
     let text = c
-        .wait_for(m, 3.0, |m| matches!(m, MavMessage::STATUSTEXT(t)
-            if t.text.to_str().unwrap_or("").contains("Failsafe")))
+        .wait_for(m, 3.0, |m| {
+            matches!(m, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap_or("").contains("Failsafe"))
+        })
         .expect("failsafe announced");
     let dt = c.sim_secs(last, text.at);
-    assert!((0.8..=1.3).contains(&dt), "failsafe {dt} s after the last set-point");
-    let rtl = c.wait_mode(m, 3.0, Mode::Rtl).expect("RTL after offboard loss");
+    assert!(
+        (0.8..=1.3).contains(&dt),
+        "failsafe {dt} s after the last set-point"
+    );
+    let rtl = c
+        .wait_mode(m, 3.0, Mode::Rtl)
+        .expect("RTL after offboard loss");
     let dt = c.sim_secs(last, rtl);
-    assert!((0.9..=2.2).contains(&dt), "RTL in the heartbeat {dt} s after the last set-point");
+    assert!(
+        (0.9..=2.2).contains(&dt),
+        "RTL in the heartbeat {dt} s after the last set-point"
+    );
     // It returns, lands and disarms by itself.
     let end = Instant::now() + c.wall(40.0);
     while c.armed() && Instant::now() < end {
@@ -184,27 +250,40 @@ fn px4_offboard_rules_and_loss_failsafe() {
 
 #[test]
 fn px4_takeoff_and_land() {
-    let Some(rig) = Rig::start(Flavour::Px4) else { return };
+    let Some(rig) = Rig::start(Flavour::Px4) else {
+        return;
+    };
     let c = &rig.client;
     assert!(c.wait_ready(30.0));
     let m = c.mark();
     // NaN altitude: the default takeoff altitude (MIS_TAKEOFF_ALT 2.5 m).
     assert_eq!(
-        c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., f32::NAN, f32::NAN, f32::NAN, f32::NAN]),
+        c.command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0., 0., 0., f32::NAN, f32::NAN, f32::NAN, f32::NAN]
+        ),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
     assert!(c.wait_mode(m, 2.5, Mode::Takeoff).is_some());
     c.sleep(1.0);
-    assert!(c.last_position().unwrap().z > -0.1, "climbed while disarmed");
+    assert!(
+        c.last_position().unwrap().z > -0.1,
+        "climbed while disarmed"
+    );
     let m = c.mark();
     assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     let armed = Instant::now();
-    let loiter = c.wait_mode(m, 12.0, Mode::Loiter).expect("AUTO.LOITER after the takeoff");
+    let loiter = c
+        .wait_mode(m, 12.0, Mode::Loiter)
+        .expect("AUTO.LOITER after the takeoff");
     let dt = c.sim_secs(armed, loiter);
     assert!((4.0..=11.0).contains(&dt), "loiter {dt} s after arming");
     let alt = -c.last_position().unwrap().z;
     assert!((alt - 2.5).abs() < 0.3, "hovering at {alt} m");
-    assert_eq!(c.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     let end = Instant::now() + c.wall(20.0);
     while c.armed() && Instant::now() < end {
         c.sleep(0.25);
@@ -219,17 +298,31 @@ fn alt_and_ms(c: &Client) -> (f64, u32) {
 
 #[test]
 fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
-    let Some(rig) = Rig::start(Flavour::ArduPilot) else { return };
+    let Some(rig) = Rig::start(Flavour::ArduPilot) else {
+        return;
+    };
     let c = &rig.client;
     assert!(c.wait_ready(60.0));
-    assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, 20.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_interval(ids::LOCAL_POSITION_NED, 20.0),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     c.sleep(0.5);
     let takeoff = |alt: f32| c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., alt]);
-    assert_eq!(takeoff(5.0), Some(MavResult::MAV_RESULT_FAILED), "takeoff while disarmed");
+    assert_eq!(
+        takeoff(5.0),
+        Some(MavResult::MAV_RESULT_FAILED),
+        "takeoff while disarmed"
+    );
     let m = c.mark();
-    assert_eq!(c.set_mode(Mode::Offboard), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_mode(Mode::Offboard),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     // A mode change shows in a heartbeat at once, not at the next 1 Hz slot.
-    let seen = c.wait_mode(m, 0.5, Mode::Offboard).expect("GUIDED in a heartbeat");
+    let seen = c
+        .wait_mode(m, 0.5, Mode::Offboard)
+        .expect("GUIDED in a heartbeat");
     let _ = seen;
     // Set-points while disarmed: nothing moves.
     c.stream_velocity([1.0, 0.0, -1.0], 10.0, 1.0);
@@ -253,8 +346,14 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     }
     let lift = lift.expect("lifted off");
     let above = above.expect("climbed above 4.5 m");
-    assert!((2.5..=4.5).contains(&lift), "lift-off {lift} s after the command");
-    assert!((6.0..=8.0).contains(&above), "above 4.5 m {above} s after the command");
+    assert!(
+        (2.5..=4.5).contains(&lift),
+        "lift-off {lift} s after the command"
+    );
+    assert!(
+        (6.0..=8.0).contains(&above),
+        "above 4.5 m {above} s after the command"
+    );
     c.sleep(4.0);
     // Velocity set-points: tracked within 2 %, altitude held.
     c.stream_velocity([1.0, 0.5, 0.0], 10.0, 3.0);
@@ -267,11 +366,17 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     let last = Instant::now();
     std::thread::sleep(c.wall(2.5));
     let l = c.last_position().unwrap();
-    assert!(f64::from(l.vx).hypot(f64::from(l.vy)) > 0.9 * want, "slowed before GUID_TIMEOUT");
+    assert!(
+        f64::from(l.vx).hypot(f64::from(l.vy)) > 0.9 * want,
+        "slowed before GUID_TIMEOUT"
+    );
     let until = last + c.wall(4.3);
     std::thread::sleep(until.saturating_duration_since(Instant::now()));
     let l = c.last_position().unwrap();
-    assert!(f64::from(l.vx).hypot(f64::from(l.vy)) < 0.2, "still moving 4.3 s after the last set-point");
+    assert!(
+        f64::from(l.vx).hypot(f64::from(l.vy)) < 0.2,
+        "still moving 4.3 s after the last set-point"
+    );
     assert_eq!(c.mode(), Some(Mode::Offboard));
     // A target for another system is ignored.
     let mut sp = c.velocity_setpoint([2.0, 0.0, 0.0]);
@@ -284,7 +389,10 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     }
     c.sleep(1.0);
     let l = c.last_position().unwrap();
-    assert!(f64::from(l.vx).hypot(f64::from(l.vy)) < 0.05, "moved for another system's target");
+    assert!(
+        f64::from(l.vx).hypot(f64::from(l.vy)) < 0.05,
+        "moved for another system's target"
+    );
     // SET_MODE LAND: no ACK, the heartbeat shows it; descends at 0.5 m/s; disarms after touchdown.
     let m = c.mark();
     c.send(&MavMessage::SET_MODE(SET_MODE_DATA {
@@ -294,7 +402,12 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     }));
     assert!(c.wait_mode(m, 0.5, Mode::Land).is_some());
     c.sleep(1.0);
-    assert!(c.since(m).iter().all(|r| !matches!(r.msg, MavMessage::COMMAND_ACK(_))), "SET_MODE was ACKed");
+    assert!(
+        c.since(m)
+            .iter()
+            .all(|r| !matches!(r.msg, MavMessage::COMMAND_ACK(_))),
+        "SET_MODE was ACKed"
+    );
     let (a0, t0) = alt_and_ms(c);
     c.sleep(2.0);
     let (a1, t1) = alt_and_ms(c);
@@ -315,21 +428,39 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
 }
 
 fn requests(flavour: Flavour) {
-    let Some(rig) = Rig::start(flavour) else { return };
+    let Some(rig) = Rig::start(flavour) else {
+        return;
+    };
     let c = &rig.client;
     assert!(c.wait_ready(60.0));
     for id in [ids::AUTOPILOT_VERSION, ids::HOME_POSITION] {
         let m = c.mark();
         assert_eq!(
-            c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [id as f32, 0., 0., 0., 0., 0., 0.]),
+            c.command(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [id as f32, 0., 0., 0., 0., 0., 0.]
+            ),
             Some(MavResult::MAV_RESULT_ACCEPTED)
         );
-        assert!(c.wait_for(m, 1.0, |msg| mavlink::Message::message_id(msg) == id).is_some(), "message {id} not sent");
+        assert!(
+            c.wait_for(m, 1.0, |msg| mavlink::Message::message_id(msg) == id)
+                .is_some(),
+            "message {id} not sent"
+        );
     }
     let m = c.mark();
-    let _ = c.command(MavCmd::MAV_CMD_REQUEST_MESSAGE, [ids::EXTENDED_SYS_STATE as f32, 0., 0., 0., 0., 0., 0.]);
-    let r = c.wait_for(m, 1.0, |msg| matches!(msg, MavMessage::EXTENDED_SYS_STATE(_))).expect("EXTENDED_SYS_STATE");
-    let MavMessage::EXTENDED_SYS_STATE(e) = r.msg else { unreachable!() };
+    let _ = c.command(
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [ids::EXTENDED_SYS_STATE as f32, 0., 0., 0., 0., 0., 0.],
+    );
+    let r = c
+        .wait_for(m, 1.0, |msg| {
+            matches!(msg, MavMessage::EXTENDED_SYS_STATE(_))
+        })
+        .expect("EXTENDED_SYS_STATE");
+    let MavMessage::EXTENDED_SYS_STATE(e) = r.msg else {
+        unreachable!()
+    };
     assert_eq!(e.landed_state, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
 }
 
@@ -347,10 +478,15 @@ fn ardupilot_request_message() {
 /// the vehicle keeps streaming at its rate and nothing changes.
 fn bad_input(flavour: Flavour) {
     use rand::{Rng, SeedableRng};
-    let Some(rig) = Rig::start(flavour) else { return };
+    let Some(rig) = Rig::start(flavour) else {
+        return;
+    };
     let c = &rig.client;
     assert!(c.wait_ready(60.0));
-    assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, 30.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.set_interval(ids::LOCAL_POSITION_NED, 30.0),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     c.sleep(0.5);
     let m = c.mark();
     c.sleep(3.0);
@@ -358,7 +494,11 @@ fn bad_input(flavour: Flavour) {
     let mode = c.mode();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
     let good = sitl_sim::wire::frame(
-        mavlink::MavHeader { system_id: 255, component_id: 190, sequence: 0 },
+        mavlink::MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
         &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
             param1: 1.0,
             command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -373,7 +513,9 @@ fn bad_input(flavour: Flavour) {
     while Instant::now() < end {
         let kind = rng.random_range(0..5);
         let bytes: Vec<u8> = match kind {
-            0 => (0..rng.random_range(1..300)).map(|_| rng.random()).collect(),
+            0 => (0..rng.random_range(1..300))
+                .map(|_| rng.random())
+                .collect(),
             1 => {
                 // A real arming command with one payload byte flipped: the CRC must catch it.
                 let mut b = good.clone();
@@ -405,7 +547,10 @@ fn bad_input(flavour: Flavour) {
     assert_ne!(r, Some(MavResult::MAV_RESULT_ACCEPTED));
     let during = c.rate(m, ids::LOCAL_POSITION_NED);
     assert!(sent > 500, "sprayed only {sent}");
-    assert!((during / base - 1.0).abs() < 0.1, "rate {during} Hz under spray vs {base} Hz");
+    assert!(
+        (during / base - 1.0).abs() < 0.1,
+        "rate {during} Hz under spray vs {base} Hz"
+    );
     assert!(!c.armed(), "armed by garbage");
     assert_eq!(c.mode(), mode);
 }

@@ -53,7 +53,10 @@ fn a_taken_port_is_a_clear_error() {
     cfg.remote = None;
     let err = rt.block_on(Sim::spawn(cfg)).err().expect("bind must fail");
     let msg = err.to_string();
-    assert!(msg.contains(&port.to_string()) && msg.contains("vehicle 0"), "{msg}");
+    assert!(
+        msg.contains(&port.to_string()) && msg.contains("vehicle 0"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -81,15 +84,23 @@ fn shared_port_routes_by_system_id() {
     let shared = sim.ports().shared.unwrap();
     assert!(sim.ports().vehicles.iter().all(|v| v.local == shared));
     // One client socket per system id, all talking to the one port.
-    let clients: Vec<Client> = (0..3).map(|i| client_for(&sim, i, Flavour::Px4, 4.0)).collect();
+    let clients: Vec<Client> = (0..3)
+        .map(|i| client_for(&sim, i, Flavour::Px4, 4.0))
+        .collect();
     for c in &clients {
         assert!(c.wait_ready(20.0));
     }
-    assert_eq!(clients[1].set_mode(Mode::Loiter), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        clients[1].set_mode(Mode::Loiter),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
     assert_eq!(clients[1].arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     clients[0].sleep(1.5);
     assert!(clients[1].armed());
-    assert!(!clients[0].armed() && !clients[2].armed(), "the arm reached another vehicle");
+    assert!(
+        !clients[0].armed() && !clients[2].armed(),
+        "the arm reached another vehicle"
+    );
     let s = stop(&rt, sim);
     assert_eq!(s.vehicles[1].vehicle.commands_rejected, 0);
 }
@@ -126,21 +137,24 @@ fn seeded_loss_thins_the_stream_and_die_at_ends_it() {
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::Px4, 2);
     cfg.time = TimeMode::RealTime { speedup: 4.0 };
-    cfg.vehicle_faults = vec![(
-        0,
-        FaultSpec {
-            loss: 0.3,
-            latency: Duration::from_millis(20),
-            jitter: Duration::from_millis(10),
-            ..Default::default()
-        },
-    ), (
-        1,
-        FaultSpec {
-            die_at: Some(Duration::from_secs(4)),
-            ..Default::default()
-        },
-    )];
+    cfg.vehicle_faults = vec![
+        (
+            0,
+            FaultSpec {
+                loss: 0.3,
+                latency: Duration::from_millis(20),
+                jitter: Duration::from_millis(10),
+                ..Default::default()
+            },
+        ),
+        (
+            1,
+            FaultSpec {
+                die_at: Some(Duration::from_secs(4)),
+                ..Default::default()
+            },
+        ),
+    ];
     let sim = rt.block_on(Sim::spawn(cfg)).unwrap();
     let a = client_for(&sim, 0, Flavour::Px4, 4.0);
     let b = client_for(&sim, 1, Flavour::Px4, 4.0);
@@ -158,7 +172,10 @@ fn seeded_loss_thins_the_stream_and_die_at_ends_it() {
         .filter(|r| matches!(r.msg, MavMessage::LOCAL_POSITION_NED(_)))
         .count() as f64;
     // 30 Hz for 2 s with 30 % loss: 42 expected.
-    assert!((30.0..=54.0).contains(&n), "{n} positions through a 30 % lossy link");
+    assert!(
+        (30.0..=54.0).contains(&n),
+        "{n} positions through a 30 % lossy link"
+    );
     b.sleep(2.0);
     let mb = b.mark();
     b.sleep(1.0);
@@ -196,7 +213,11 @@ fn lockstep_run(seed: u64) -> (Vec<String>, Summary, f64) {
         // One datagram per answer: commands first, the releasing set-point last.
         let mut buf = vec![];
         for m in msgs {
-            let h = mavlink::MavHeader { system_id: 255, component_id: 190, sequence: seq };
+            let h = mavlink::MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: seq,
+            };
             seq = seq.wrapping_add(1);
             sitl_sim::wire::serialize(&mut buf, h, m);
         }
@@ -207,7 +228,9 @@ fn lockstep_run(seed: u64) -> (Vec<String>, Summary, f64) {
             time_boot_ms: echo,
             vz,
             vx: 0.2 * f32::from(sys),
-            type_mask: PositionTargetTypemask::from_bits_truncate(proto::autopilot::type_mask::VELOCITY),
+            type_mask: PositionTargetTypemask::from_bits_truncate(
+                proto::autopilot::type_mask::VELOCITY,
+            ),
             target_system: sys,
             target_component: 1,
             coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
@@ -277,9 +300,16 @@ fn lockstep_is_deterministic_and_fast() {
     assert!(a.len() > 500, "only {} frames", a.len());
     assert_eq!(a.len(), b.len());
     assert!(a == b, "lock-step runs differ");
-    assert_eq!(sa.vehicles[0].final_position_formation, sb.vehicles[0].final_position_formation);
+    assert_eq!(
+        sa.vehicles[0].final_position_formation,
+        sb.vehicles[0].final_position_formation
+    );
     // The vehicles flew: offboard climb after t = 5 s.
-    assert!(sa.vehicles[0].final_position_formation[2] > 2.0, "{:?}", sa.vehicles[0]);
+    assert!(
+        sa.vehicles[0].final_position_formation[2] > 2.0,
+        "{:?}",
+        sa.vehicles[0]
+    );
     assert_eq!(sa.lockstep_timeouts, sb.lockstep_timeouts);
     assert!(sa.lockstep_steps > 1000);
     // A different fault seed changes what was lost, hence the bytes.
@@ -309,9 +339,16 @@ fn lockstep_timeout_releases_a_silent_client() {
     let t2 = rt.block_on(sim.sim_time()).unwrap();
     // After three unanswered samples the silent client is dropped from the gate and the
     // clock runs free.
-    assert!(t2 > t1 + Duration::from_secs(5), "clock stuck: {t1:?} -> {t2:?}");
+    assert!(
+        t2 > t1 + Duration::from_secs(5),
+        "clock stuck: {t1:?} -> {t2:?}"
+    );
     let s = stop(&rt, sim);
-    assert!((1..=4).contains(&s.lockstep_timeouts), "{} timeouts", s.lockstep_timeouts);
+    assert!(
+        (1..=4).contains(&s.lockstep_timeouts),
+        "{} timeouts",
+        s.lockstep_timeouts
+    );
 }
 
 #[test]
@@ -322,7 +359,10 @@ fn collisions_are_detected_and_summarised() {
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 2);
     cfg.origins = vec![v2(0.0, 0.0), v2(0.0, 1.0)];
-    cfg.world = World::new(vec![proto::Obstacle::Circle { center: v2(4.0, 1.5), radius: 1.0 }]);
+    cfg.world = World::new(vec![proto::Obstacle::Circle {
+        center: v2(4.0, 1.5),
+        radius: 1.0,
+    }]);
     cfg.r_a = 0.3;
     cfg.boot_delay = Some(Duration::from_millis(500));
     cfg.time = TimeMode::RealTime { speedup: 5.0 };
@@ -331,8 +371,14 @@ fn collisions_are_detected_and_summarised() {
     let b = client_for(&sim, 1, Flavour::ArduPilot, 5.0);
     for c in [&a, &b] {
         assert!(c.wait_ready(10.0));
-        assert_eq!(c.set_interval(ids::LOCAL_POSITION_NED, 20.0), Some(MavResult::MAV_RESULT_ACCEPTED));
-        assert_eq!(c.set_mode(Mode::Offboard), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert_eq!(
+            c.set_interval(ids::LOCAL_POSITION_NED, 20.0),
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+        assert_eq!(
+            c.set_mode(Mode::Offboard),
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
         assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
         assert_eq!(
             c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 2.0]),
@@ -345,12 +391,16 @@ fn collisions_are_detected_and_summarised() {
     a.stream_velocity([1.0, 0.0, 0.0], 10.0, 5.0);
     let s = stop(&rt, sim);
     assert!(
-        s.collisions.iter().any(|c| c.kind == CollisionKind::Pair { a: 0, b: 1 }),
+        s.collisions
+            .iter()
+            .any(|c| c.kind == CollisionKind::Pair { a: 0, b: 1 }),
         "{:?}",
         s.collisions
     );
     assert!(
-        s.collisions.iter().any(|c| c.kind == CollisionKind::Obstacle { vehicle: 0 }),
+        s.collisions
+            .iter()
+            .any(|c| c.kind == CollisionKind::Obstacle { vehicle: 0 }),
         "{:?}",
         s.collisions
     );
@@ -376,7 +426,10 @@ fn unsupported_and_nan_commands_are_refused() {
         let c = client_for(&sim, 0, f, 4.0);
         c.sleep(0.5);
         assert_eq!(
-            c.command(MavCmd::MAV_CMD_DO_FENCE_ENABLE, [1.0, 0., 0., 0., 0., 0., 0.]),
+            c.command(
+                MavCmd::MAV_CMD_DO_FENCE_ENABLE,
+                [1.0, 0., 0., 0., 0., 0., 0.]
+            ),
             Some(MavResult::MAV_RESULT_UNSUPPORTED)
         );
         assert_eq!(
