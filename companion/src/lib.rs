@@ -3,5 +3,7 @@
 
 pub mod metrics;
 pub mod output;
+pub mod report;
 pub mod sim;
 pub mod simulate;
+pub mod sweep;

@@ -1,6 +1,6 @@
 //! `companion`: run the V-shape formation offline or against MAVLink vehicles.
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use companion::simulate::simulate_to_dir;
 use proto::Scenario;
@@ -31,6 +31,39 @@ enum Command {
         /// Seed of the start sampling (overrides the file's run.seed).
         #[arg(long)]
         seed: Option<u64>,
+        /// Do not draw the figures and index.html into the run directory.
+        #[arg(long)]
+        no_plots: bool,
+    },
+    /// Draw the figures and index.html of a run directory (from `simulate` or `fly`).
+    Report {
+        /// Run directory holding trajectory.csv, metrics.csv, summary.json and scenario.toml.
+        run_dir: PathBuf,
+    },
+    /// Run scenarios over many seeds on all cores; write table.md (Table I's layout), table.csv, runs.csv.
+    Sweep {
+        /// Scenario files, or directories whose *.toml files are all run.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+        /// Seeds per scenario.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
+        seeds: u64,
+        /// First seed; the runs use first_seed .. first_seed + seeds - 1.
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// Output directory (runs/<case>/seed-<k>/ and the tables).
+        #[arg(long)]
+        out: PathBuf,
+        /// Sweep one parameter: NAME=START:STOP:STEP or NAME=V1,V2,... with NAME one of
+        /// passage_width, d, n, alpha_deg.
+        #[arg(long, value_name = "NAME=START:STOP:STEP")]
+        vary: Option<companion::sweep::Vary>,
+        /// Also draw every run's figures.
+        #[arg(long)]
+        plots: bool,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
     },
 }
 
@@ -61,6 +94,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             scenario,
             out,
             seed,
+            no_plots,
         } => {
             let sc = Scenario::load(&scenario)?;
             let seed = seed.unwrap_or(sc.run.seed);
@@ -72,11 +106,65 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 collisions = s.collisions, out = %out.display(), "run finished"
             );
             println!("{}", serde_json::to_string_pretty(&s)?);
+            if !no_plots {
+                report(&out).context("the run finished but its report failed")?;
+            }
             Ok(if s.reached_goal {
                 ExitCode::SUCCESS
             } else {
                 ExitCode::from(EXIT_NOT_REACHED)
             })
         }
+        Command::Report { run_dir } => {
+            report(&run_dir)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep {
+            inputs,
+            seeds,
+            first_seed,
+            out,
+            vary,
+            plots,
+            jobs,
+        } => {
+            let cfg = companion::sweep::SweepConfig {
+                inputs,
+                seeds,
+                first_seed,
+                out,
+                vary,
+                plots,
+            };
+            sweep(&cfg, jobs)?;
+            Ok(ExitCode::SUCCESS)
+        }
     }
+}
+
+/// Runs a sweep on `jobs` threads (all cores by default) and prints its table.
+fn sweep(cfg: &companion::sweep::SweepConfig, jobs: Option<usize>) -> Result<()> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()
+        .context("cannot start the sweep's threads")?;
+    let o = pool.install(|| companion::sweep::run_sweep(cfg))?;
+    tracing::info!(
+        runs = o.runs.len(), cases = o.cases.len(), seconds = o.wall_time_s,
+        table = %o.table_md.display(), "sweep finished"
+    );
+    print!("{}", std::fs::read_to_string(&o.table_md)?);
+    Ok(())
+}
+
+/// Draws the report of `run_dir` and says where it is.
+fn report(run_dir: &std::path::Path) -> Result<()> {
+    let t0 = Instant::now();
+    let r = companion::report::write_report(run_dir)
+        .with_context(|| format!("cannot report on {}", run_dir.display()))?;
+    tracing::info!(
+        index = %r.index.display(), figures = r.figures.len(),
+        seconds = t0.elapsed().as_secs_f64(), "report written"
+    );
+    Ok(())
 }

@@ -3,7 +3,7 @@
 use crate::metrics::Summary;
 use crate::output::RunWriter;
 use crate::sim::Simulation;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use proto::Scenario;
 use std::path::Path;
 
@@ -23,6 +23,7 @@ pub fn simulate_to_dir(
         scenario.goal,
         scenario.run.start_window_s,
     )?;
+    write_scenario_copy(scenario, out)?;
     let mut failure = None;
     let outcome = sim.run(|s| {
         if failure.is_none()
@@ -49,4 +50,12 @@ pub fn simulate_to_dir(
         scenario.run.dt,
         clock() - started,
     )
+}
+
+/// Leaves the scenario beside the run's data, so `report` can draw the map, r_a and d from
+/// the run directory alone.
+pub fn write_scenario_copy(scenario: &Scenario, out: &Path) -> Result<()> {
+    let path = out.join(crate::report::SCENARIO_TOML);
+    let text = toml::to_string(&scenario.file).context("cannot serialise the scenario")?;
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
 }

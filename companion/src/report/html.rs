@@ -1,0 +1,156 @@
+//! index.html: the summary table and every figure on one page. Figures are referenced by
+//! relative path and the page loads nothing else, so it opens offline wherever the run
+//! directory is copied.
+
+use super::FIGURES;
+use super::data::RunData;
+use super::moments::Moment;
+use std::fmt::Write;
+
+/// Meaning and unit of the summary keys a reader may not guess.
+fn describe(key: &str) -> &'static str {
+    match key {
+        "scenario" => "scenario name",
+        "seed" => "seed of the start sampling",
+        "n" => "number of UAVs",
+        "reached_goal" => "the leader came within the goal tolerance",
+        "steps" => "control steps run",
+        "sim_time_s" => "simulated time (s)",
+        "formation_error_mean" => {
+            "mean over samples of the followers' distance to their V slots (m)"
+        }
+        "table_error" => {
+            "Table I's \"average error\" statistic, as the published code computed it (m)"
+        }
+        "min_pair_distance" => "closest two UAVs came, start included (m)",
+        "min_pair_distance_after_start" => "closest two UAVs came after the start window (m)",
+        "min_obstacle_clearance" => "closest any UAV came to an obstacle; negative inside one (m)",
+        "mean_consecutive_distance" => "mean distance of consecutive UAVs over samples (m)",
+        "order_final" => "order Phi at the last sample",
+        "order_mean" => "mean order Phi over samples",
+        "collisions" => {
+            "onsets of a pair within r_a or a UAV inside an obstacle, after the start window"
+        }
+        "reconfiguration_active_max" => "most UAVs reconfiguring at once",
+        "wall_time_s" => "wall-clock time of the run (s)",
+        _ => "",
+    }
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn value(v: &serde_json::Value) -> String {
+    match v {
+        serde_json::Value::Number(x) => match x.as_f64() {
+            Some(f) if x.is_f64() => format!("{f:.6}"),
+            _ => x.to_string(),
+        },
+        serde_json::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
+}
+
+pub fn index(run: &RunData, moments: &[Moment]) -> String {
+    let sc = &run.scenario;
+    let f = &sc.file;
+    let reached = run
+        .summary
+        .get("reached_goal")
+        .and_then(|v| v.as_bool())
+        .unwrap_or(false);
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>Run report: {name}</title>\n<style>\n\
+         body {{ font-family: sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }}\n\
+         table {{ border-collapse: collapse; margin: 0.5em 0 1.5em; }}\n\
+         td, th {{ border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: left; }}\n\
+         td.num {{ text-align: right; font-variant-numeric: tabular-nums; }}\n\
+         figure {{ margin: 1.5em 0; }} img {{ width: 100%; height: auto; border: 1px solid #eee; }}\n\
+         figcaption {{ color: #555; }}\n</style>\n</head>\n<body>\n<h1>Run report: {name}</h1>\n",
+        name = escape(&sc.name)
+    );
+    if let Some(d) = &f.description {
+        let _ = writeln!(h, "<p>{}</p>", escape(d));
+    }
+    let _ = writeln!(
+        h,
+        "<p>Goal {}. Drawn from the files of <code>{}</code> only.</p>",
+        if reached {
+            "reached"
+        } else {
+            "<strong>not reached</strong>"
+        },
+        escape(&run.dir.display().to_string())
+    );
+
+    h.push_str("<h2>Summary</h2>\n<table>\n<tr><th>key</th><th>value</th><th>meaning</th></tr>\n");
+    if let Some(obj) = run.summary.as_object() {
+        for (k, v) in obj {
+            let _ = writeln!(
+                h,
+                "<tr><td><code>{}</code></td><td class=\"num\">{}</td><td>{}</td></tr>",
+                escape(k),
+                escape(&value(v)),
+                describe(k)
+            );
+        }
+    }
+    h.push_str("</table>\n");
+
+    h.push_str("<h2>Scenario</h2>\n<table>\n");
+    let p = &sc.params;
+    let mut rows = vec![
+        ("UAVs n", format!("{}", sc.n)),
+        ("desired distance d", format!("{} m", f.formation.d)),
+        ("wing bearing alpha", format!("{}°", f.formation.alpha_deg)),
+        ("alert radius r_a", format!("{} m", p.r_a)),
+        ("sensing radius r_s", format!("{} m", p.r_s)),
+        ("speed limit v_max", format!("{} m/s", p.v_max)),
+        ("control period dt", format!("{} s", sc.run.dt)),
+        (
+            "start",
+            format!(
+                "({}, {}) ± {} m",
+                sc.start_center.x, sc.start_center.y, sc.start_spread
+            ),
+        ),
+        ("goal", format!("({}, {})", sc.goal.x, sc.goal.y)),
+    ];
+    if let Some(np) = &f.world.narrow_passage {
+        rows.push(("corridor width", format!("{} m", np.width)));
+    }
+    for (k, v) in rows {
+        let _ = writeln!(h, "<tr><td>{k}</td><td>{}</td></tr>", escape(&v));
+    }
+    h.push_str("</table>\n");
+
+    h.push_str(
+        "<h2>Key moments</h2>\n<table>\n<tr><th>moment</th><th>step</th><th>t (s)</th></tr>\n",
+    );
+    for m in moments {
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{:.2}</td></tr>",
+            m.kind.label(reached),
+            m.step,
+            m.t
+        );
+    }
+    h.push_str("</table>\n<h2>Figures</h2>\n");
+    for (file, caption) in FIGURES {
+        let _ = writeln!(
+            h,
+            "<figure><a href=\"{file}\"><img src=\"{file}\" alt=\"{}\"></a><figcaption>{}</figcaption></figure>",
+            escape(caption),
+            escape(caption)
+        );
+    }
+    h.push_str("</body>\n</html>\n");
+    h
+}

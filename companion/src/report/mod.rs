@@ -1,0 +1,121 @@
+//! `companion report <run-dir>`: the paper's figures as SVG and an index.html, from the files
+//! of a run directory only (trajectory.csv, metrics.csv, summary.json, scenario.toml), so an
+//! offline run and a flight are drawn by the same code.
+
+pub mod data;
+mod figures;
+mod html;
+pub mod moments;
+mod plot;
+
+pub use data::{RunData, SCENARIO_TOML};
+pub use moments::{Moment, MomentKind};
+
+use std::path::{Path, PathBuf};
+
+/// The figures, in the order the index page shows them: (file, caption).
+pub const FIGURES: [(&str, &str); 6] = [
+    (
+        "trajectories.svg",
+        "Trajectories over the map, with the formation at its key moments (labelled with their step) and close-ups of those formations at one scale.",
+    ),
+    (
+        "reconfiguration.svg",
+        "Number of UAVs whose reconfiguration term is active, over time, and which ones.",
+    ),
+    (
+        "pair_distances.svg",
+        "Distance of every pair of UAVs over time, with the alert radius r_a.",
+    ),
+    (
+        "formation_error.svg",
+        "Formation error over time: the followers' mean distance to their V slots, and the paper's plotted error 0.5 (mean consecutive distance - d).",
+    ),
+    (
+        "consecutive_distance.svg",
+        "Mean distance of consecutive UAVs over time, with the desired d.",
+    ),
+    ("order.svg", "Order Phi of the headings over time."),
+];
+
+pub const INDEX_HTML: &str = "index.html";
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("run directory {0} does not exist (or is not a directory)")]
+    NoRunDir(PathBuf),
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("the run's scenario copy is not valid: {0}")]
+    Scenario(#[from] proto::ScenarioError),
+    #[error("{0} has no samples")]
+    Empty(PathBuf),
+    #[error("cannot draw {figure}: {message}")]
+    Draw {
+        figure: &'static str,
+        message: String,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// What a report wrote.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub figures: Vec<PathBuf>,
+    pub index: PathBuf,
+    pub moments: Vec<Moment>,
+}
+
+fn write(path: PathBuf, text: &str) -> Result<PathBuf, ReportError> {
+    std::fs::write(&path, text).map_err(|source| ReportError::Write {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// Draws every figure of the run in `dir` and writes them with index.html into `dir`.
+pub fn write_report(dir: &Path) -> Result<Report, ReportError> {
+    let run = RunData::load(dir)?;
+    let moments = moments::key_moments(&run);
+    let mut paths = Vec::with_capacity(FIGURES.len());
+    for (file, _) in FIGURES {
+        let svg = match file {
+            "trajectories.svg" => figures::trajectories(&run, &moments),
+            "reconfiguration.svg" => figures::reconfiguration(&run),
+            "pair_distances.svg" => figures::pair_distances(&run),
+            "formation_error.svg" => figures::formation_error(&run),
+            "consecutive_distance.svg" => figures::consecutive_distance(&run),
+            "order.svg" => figures::order(&run),
+            other => unreachable!("figure {other} has no drawing"),
+        }
+        .map_err(|e| ReportError::Draw {
+            figure: file,
+            message: e.to_string(),
+        })?;
+        paths.push(write(dir.join(file), &svg)?);
+    }
+    let index = write(dir.join(INDEX_HTML), &html::index(&run, &moments))?;
+    tracing::debug!(dir = %dir.display(), figures = paths.len(), "report written");
+    Ok(Report {
+        figures: paths,
+        index,
+        moments,
+    })
+}
