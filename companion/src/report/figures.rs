@@ -19,6 +19,8 @@ const MAP_MAX_PLOT_H: u32 = 700;
 /// Trajectories keep at most this many points per UAV (a stride, not an envelope: paths are
 /// smooth at this scale).
 const MAX_PATH_POINTS: usize = 3000;
+/// Close-ups in one row of the map figure (one per key moment).
+const PANELS_PER_ROW: usize = 6;
 /// Seconds of trail drawn behind each UAV in the close-up panels.
 const TRAIL_S: f64 = 2.0;
 
@@ -176,15 +178,6 @@ fn place_labels(
     out
 }
 
-/// Tick labels without a trailing ".0" on whole metres.
-fn metres(v: &f64) -> String {
-    if (v - v.round()).abs() < 1e-9 {
-        format!("{}", v.round() as i64)
-    } else {
-        format!("{v:.1}")
-    }
-}
-
 fn formation_points(run: &RunData, sample: usize) -> Vec<(f64, f64)> {
     run.positions[sample].iter().map(|p| (p.x, p.y)).collect()
 }
@@ -220,11 +213,16 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
         "formation at a key moment (step)",
         Swatch::Line(INK),
     ));
+    entries.push(LegendEntry::new(
+        format!("close-ups: one scale, last {TRAIL_S} s of each path"),
+        Swatch::Line(RGBColor(0xB0, 0xB0, 0xB0)),
+    ));
     let legend_h = legend_height(&entries, MAP_W);
 
-    let cols = moments.len().clamp(1, 6) as u32;
+    // Six close-ups fit a row; fewer keep the same size, centred.
+    let cols = moments.len().clamp(1, PANELS_PER_ROW) as u32;
     let rows = (moments.len() as u32).div_ceil(cols);
-    let panel_w = MAP_W / cols;
+    let panel_w = MAP_W / PANELS_PER_ROW as u32;
     let (p_yl, p_xl, p_ml, p_mr, p_title) = (58u32, 46u32, 8u32, 14u32, 46u32);
     let side = panel_w - p_yl - p_ml - p_mr;
     let panel_h = p_title + side + p_xl + 8;
@@ -260,8 +258,8 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
             .light_line_style(TRANSPARENT)
             .x_labels(24)
             .y_labels(8)
-            .x_label_formatter(&metres)
-            .y_label_formatter(&metres)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .draw()?;
         for o in &sc.world.obstacles {
             let outline: Vec<(f64, f64)> = obstacle_outline(o).iter().map(|p| (p.x, p.y)).collect();
@@ -384,6 +382,8 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
             .fold(0.0, f64::max)
             .max(1.5 * sc.params.d)
             + 1.2;
+        let row_pad = (MAP_W - cols * panel_w) / 2;
+        let panels_area = panels_area.margin(0, 0, row_pad, row_pad);
         let panels = panels_area.split_evenly((rows as usize, cols as usize));
         for ((m, (a, b)), area) in moments.iter().zip(&boxes).zip(&panels) {
             let centre = (a + b) / 2.0;
@@ -392,7 +392,7 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
             let (head, plot_area) = area.split_vertically(p_title);
             let (hw, _) = head.dim_in_pixel();
             head.draw_text(
-                &format!("{} · step {}", m.kind.label(reached), m.step),
+                m.kind.label(reached),
                 &(FONT, 18)
                     .into_font()
                     .style(FontStyle::Bold)
@@ -401,7 +401,7 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
                 ((hw / 2) as i32, 22),
             )?;
             head.draw_text(
-                &format!("t = {:.2} s", m.t),
+                &format!("step {} · t = {:.2} s", m.step, m.t),
                 &font(15).pos(Pos::new(HPos::Center, VPos::Bottom)),
                 ((hw / 2) as i32, 42),
             )?;
@@ -517,6 +517,7 @@ pub fn reconfiguration(run: &RunData) -> FigResult<String> {
         chart
             .configure_mesh()
             .x_desc("time (s)")
+            .x_label_formatter(&tick)
             .y_desc("UAVs reconfiguring")
             .label_style(font(TICK_PX))
             .axis_desc_style(font(LABEL_PX))
@@ -550,6 +551,7 @@ pub fn reconfiguration(run: &RunData) -> FigResult<String> {
         lanes
             .configure_mesh()
             .x_desc("time (s)")
+            .x_label_formatter(&tick)
             .label_style(font(TICK_PX))
             .axis_desc_style(font(LABEL_PX))
             .bold_line_style(GRID.stroke_width(1))

@@ -244,6 +244,16 @@ pub fn decimate(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
     out
 }
 
+/// Tick labels: whole numbers without a trailing ".0", others with as few decimals as the
+/// tick spacing needs (at most three).
+pub fn tick(v: &f64) -> String {
+    if (v - v.round()).abs() < 1e-9 {
+        return format!("{}", v.round() as i64);
+    }
+    let s = format!("{v:.3}");
+    s.trim_end_matches('0').to_owned()
+}
+
 /// A line of a time-series figure.
 #[derive(Clone, Debug)]
 pub struct Series {
@@ -344,6 +354,8 @@ impl TimeFigure<'_> {
             };
             let mut mesh = chart.configure_mesh();
             mesh.x_desc("time (s)")
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
                 .y_desc(self.y_desc)
                 .label_style(font(TICK_PX))
                 .axis_desc_style(font(LABEL_PX))
@@ -393,6 +405,15 @@ mod tests {
         assert_eq!(max(&d), max(&pts));
         assert_eq!(min(&d), min(&pts));
         assert!(d.windows(2).all(|w| w[0].0 < w[1].0), "time order is kept");
+    }
+
+    #[test]
+    fn ticks_drop_noise_and_trailing_zeros() {
+        assert_eq!(tick(&20.0), "20");
+        assert_eq!(tick(&-4.0), "-4");
+        assert_eq!(tick(&0.5), "0.5");
+        assert_eq!(tick(&0.25), "0.25");
+        assert_eq!(tick(&(0.1 + 0.2)), "0.3");
     }
 
     #[test]
