@@ -217,6 +217,13 @@ fn every_figure_is_written_parses_renders_and_is_listed_in_the_index() {
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(run.dir.join("summary.json")).unwrap())
                 .unwrap();
+        // In summary.json's order, which starts with what identifies the run.
+        let at = |k: &str| index.find(&format!("<code>{k}</code>")).unwrap();
+        assert!(
+            at("scenario") < at("seed")
+                && at("seed") < at("steps")
+                && at("steps") < at("wall_time_s")
+        );
         for (k, v) in summary.as_object().unwrap() {
             assert!(
                 index.contains(&format!("<code>{k}</code>")),

@@ -27,8 +27,9 @@ pub struct MetricsRow {
 pub struct RunData {
     pub dir: PathBuf,
     pub scenario: Scenario,
-    /// summary.json as written; kept untyped so fields a flight adds still show in index.html.
-    pub summary: serde_json::Value,
+    /// summary.json's keys and values in file order; untyped so that keys a flight adds
+    /// still show in index.html.
+    pub summary: Vec<(String, serde_json::Value)>,
     pub n: usize,
     pub metrics: Vec<MetricsRow>,
     pub positions: Vec<Vec<Vec2>>,
@@ -46,8 +47,9 @@ impl RunData {
         let scenario_text = read(&scenario_path)?;
         let scenario = Scenario::parse(&scenario_text, &scenario_path)?;
         let summary_path = dir.join(SUMMARY_JSON);
-        let summary =
-            serde_json::from_str(&read(&summary_path)?).map_err(|e| ReportError::Parse {
+        let summary = serde_json::from_str::<Ordered>(&read(&summary_path)?)
+            .map(|o| o.0)
+            .map_err(|e| ReportError::Parse {
                 path: summary_path.clone(),
                 line: e.line(),
                 message: e.to_string(),
@@ -69,6 +71,15 @@ impl RunData {
         })
     }
 
+    /// The summary's `reached_goal` (false when absent).
+    pub fn reached_goal(&self) -> bool {
+        self.summary
+            .iter()
+            .find(|(k, _)| k == "reached_goal")
+            .and_then(|(_, v)| v.as_bool())
+            .unwrap_or(false)
+    }
+
     pub fn times(&self) -> impl Iterator<Item = f64> + '_ {
         self.metrics.iter().map(|m| m.t)
     }
@@ -76,6 +87,32 @@ impl RunData {
     /// Time of the last sample (s).
     pub fn t_end(&self) -> f64 {
         self.metrics.last().map(|m| m.t).unwrap_or(0.0)
+    }
+}
+
+/// A JSON object with its keys in file order (serde_json's map sorts them).
+struct Ordered(Vec<(String, serde_json::Value)>);
+
+impl<'de> serde::Deserialize<'de> for Ordered {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visit;
+        impl<'de> serde::de::Visitor<'de> for Visit {
+            type Value = Ordered;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a JSON object")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(
+                self,
+                mut m: A,
+            ) -> Result<Ordered, A::Error> {
+                let mut out = Vec::new();
+                while let Some(kv) = m.next_entry()? {
+                    out.push(kv);
+                }
+                Ok(Ordered(out))
+            }
+        }
+        d.deserialize_map(Visit)
     }
 }
 

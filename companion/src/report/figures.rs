@@ -187,11 +187,7 @@ fn formation_points(run: &RunData, sample: usize) -> Vec<(f64, f64)> {
 pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
     let sc = &run.scenario;
     let n = run.n;
-    let reached = run
-        .summary
-        .get("reached_goal")
-        .and_then(|v| v.as_bool())
-        .unwrap_or(false);
+    let reached = run.reached_goal();
     let (lo, hi) = map_view(run);
     let (xr, yr) = (hi.x - lo.x, hi.y - lo.y);
     let (ml, mr, mt, mb, yl, xl) = (12u32, 28u32, 10u32, 4u32, 62u32, 52u32);

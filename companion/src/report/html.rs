@@ -58,11 +58,7 @@ fn value(v: &serde_json::Value) -> String {
 pub fn index(run: &RunData, moments: &[Moment]) -> String {
     let sc = &run.scenario;
     let f = &sc.file;
-    let reached = run
-        .summary
-        .get("reached_goal")
-        .and_then(|v| v.as_bool())
-        .unwrap_or(false);
+    let reached = run.reached_goal();
     let mut h = String::new();
     let _ = write!(
         h,
@@ -90,18 +86,26 @@ pub fn index(run: &RunData, moments: &[Moment]) -> String {
     );
 
     h.push_str("<h2>Summary</h2>\n<table>\n<tr><th>key</th><th>value</th><th>meaning</th></tr>\n");
-    if let Some(obj) = run.summary.as_object() {
-        for (k, v) in obj {
-            let _ = writeln!(
-                h,
-                "<tr><td><code>{}</code></td><td class=\"num\">{}</td><td>{}</td></tr>",
-                escape(k),
-                escape(&value(v)),
-                describe(k)
-            );
-        }
+    for (k, v) in &run.summary {
+        let class = if v.is_number() { " class=\"num\"" } else { "" };
+        let _ = writeln!(
+            h,
+            "<tr><td><code>{}</code></td><td{class}>{}</td><td>{}</td></tr>",
+            escape(k),
+            escape(&value(v)),
+            describe(k)
+        );
     }
-    h.push_str("</table>\n");
+    h.push_str("</table>\n<p>Data:");
+    for file in [
+        "trajectory.csv",
+        "metrics.csv",
+        "summary.json",
+        "scenario.toml",
+    ] {
+        let _ = write!(h, " <a href=\"{file}\">{file}</a>");
+    }
+    h.push_str(" (see docs/metrics.md).</p>\n");
 
     h.push_str("<h2>Scenario</h2>\n<table>\n");
     let p = &sc.params;
