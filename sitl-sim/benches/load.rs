@@ -134,9 +134,11 @@ fn realtime(n: usize, secs: u64) {
     configure(&sock, &addrs, &mut seq);
     let last: Arc<Mutex<HashMap<u8, u32>>> = Arc::default();
     let count = Arc::new(AtomicU64::new(0));
+    let sys_count = Arc::new(AtomicU64::new(0));
     let stop = Arc::new(AtomicBool::new(false));
     let reader = {
         let (sock, last, count, stop) = (sock.clone(), last.clone(), count.clone(), stop.clone());
+        let sys_count = sys_count.clone();
         std::thread::spawn(move || {
             let mut buf = vec![0u8; 65536];
             let mut st = wire::WireStats::default();
@@ -144,13 +146,17 @@ fn realtime(n: usize, secs: u64) {
                 let Ok((len, _)) = sock.recv_from(&mut buf) else {
                     continue;
                 };
-                wire::parse_datagram(&buf[..len], &mut st, |h, m| {
-                    if let MavMessage::LOCAL_POSITION_NED(l) = m {
+                wire::parse_datagram(&buf[..len], &mut st, |h, m| match m {
+                    MavMessage::LOCAL_POSITION_NED(l) => {
                         count.fetch_add(1, Ordering::Relaxed);
                         last.lock()
                             .unwrap()
                             .insert(h.system_id as u8, l.time_boot_ms);
                     }
+                    MavMessage::SYS_STATUS(_) => {
+                        sys_count.fetch_add(1, Ordering::Relaxed);
+                    }
+                    _ => {}
                 });
             }
         })
@@ -160,12 +166,17 @@ fn realtime(n: usize, secs: u64) {
     let warmup = Duration::from_secs(5);
     let start = Instant::now();
     let mut next = start;
-    let mut measured: Option<(Instant, f64, u64)> = None;
+    let mut measured: Option<(Instant, f64, u64, u64)> = None;
     let mut sent = 0u64;
     loop {
         let now = Instant::now();
         if measured.is_none() && now >= start + warmup {
-            measured = Some((now, cpu_seconds(child.id()), count.load(Ordering::Relaxed)));
+            measured = Some((
+                now,
+                cpu_seconds(child.id()),
+                count.load(Ordering::Relaxed),
+                sys_count.load(Ordering::Relaxed),
+            ));
         }
         if now >= start + warmup + Duration::from_secs(secs) {
             break;
@@ -186,17 +197,19 @@ fn realtime(n: usize, secs: u64) {
             std::thread::sleep(d);
         }
     }
-    let (t0, cpu0, c0) = measured.unwrap();
+    let (t0, cpu0, c0, s0) = measured.unwrap();
     let wall = t0.elapsed().as_secs_f64();
     let cpu = cpu_seconds(child.id()) - cpu0;
     let rx = count.load(Ordering::Relaxed) - c0;
+    let sys_rx = sys_count.load(Ordering::Relaxed) - s0;
     stop.store(true, Ordering::Relaxed);
     reader.join().unwrap();
     let _ = child.kill();
     let _ = child.wait();
     println!(
-        "realtime: {n} vehicles, LOCAL_POSITION_NED {:.1} Hz per vehicle received, {:.0} set-points/s sent; sitl-sim CPU {:.1} % of one core over {wall:.1} s",
+        "realtime: {n} vehicles, received per vehicle: LOCAL_POSITION_NED {:.1} Hz (50 asked), SYS_STATUS {:.2} Hz (5); {:.0} set-points/s sent; sitl-sim CPU {:.1} % of one core over {wall:.1} s",
         rx as f64 / wall / n as f64,
+        sys_rx as f64 / wall / n as f64,
         sent as f64 / (wall + warmup.as_secs_f64()),
         100.0 * cpu / wall
     );

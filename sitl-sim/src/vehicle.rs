@@ -14,8 +14,8 @@
 // both autopilots still honour them, and GCS tools still send them.
 #![allow(deprecated)]
 
-use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
+use mavlink::{Message, MessageData};
 use proto::autopilot::{Flavour, Mode, TargetUse};
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -445,10 +445,19 @@ impl Vehicle {
         self.t
     }
 
-    /// Whether a companion is flying this vehicle with set-points (OFFBOARD / GUIDED): the
-    /// vehicles the lock-step clock waits for.
+    /// Whether a companion is flying this vehicle with set-points (OFFBOARD / GUIDED, armed):
+    /// the vehicles the lock-step clock waits for. ArduPilot follows set-points only once
+    /// airborne and not during its own takeoff climb (a set-point would cancel the takeoff), so
+    /// a client cannot answer its telemetry then and the clock must not wait.
     pub fn under_offboard_control(&self) -> bool {
         self.mode == Mode::Offboard
+            && self.armed
+            && match self.cfg.flavour {
+                Flavour::Px4 => true,
+                Flavour::ArduPilot => {
+                    !self.on_ground && !matches!(self.control, Control::Takeoff { .. })
+                }
+            }
     }
 
     /// The current stream interval of `s`, `None` when off.
@@ -554,27 +563,38 @@ impl Vehicle {
     pub fn handle_message(&mut self, now: Duration, header: mavlink::MavHeader, msg: &MavMessage) {
         self.integrate_to(now);
         self.run_timers(now);
+        tracing::trace!(
+            sys = self.cfg.system_id,
+            from = header.system_id,
+            msg = msg.message_name(),
+            "received"
+        );
         match msg {
-            MavMessage::HEARTBEAT(hb) => {
-                if hb.mavtype == MavType::MAV_TYPE_GCS {
-                    self.gcs_heard = true;
-                }
+            MavMessage::HEARTBEAT(hb) if hb.mavtype == MavType::MAV_TYPE_GCS => {
+                self.gcs_heard = true;
             }
-            MavMessage::COMMAND_LONG(c) => {
-                if self.for_me(c.target_system, c.target_component, true) {
-                    self.stats.commands += 1;
-                    let r = self.command(now, c);
-                    if r != MavResult::MAV_RESULT_ACCEPTED {
-                        self.stats.commands_rejected += 1;
-                    }
-                    self.ack(c.command, r);
-                    self.after_command(now, c, r);
+            MavMessage::COMMAND_LONG(c)
+                if self.for_me(c.target_system, c.target_component, true) =>
+            {
+                self.stats.commands += 1;
+                let r = self.command(now, c);
+                if r != MavResult::MAV_RESULT_ACCEPTED {
+                    self.stats.commands_rejected += 1;
                 }
+                tracing::debug!(
+                    sys = self.cfg.system_id,
+                    t = now.as_secs_f64(),
+                    command = ?c.command,
+                    p1 = c.param1,
+                    p2 = c.param2,
+                    result = ?r,
+                    "command"
+                );
+                self.ack(c.command, r);
+                self.after_command(now, c, r);
             }
-            MavMessage::SET_MODE(m) => {
-                if m.target_system == self.cfg.system_id {
-                    self.set_mode_message(now, m);
-                }
+            MavMessage::SET_MODE(m) if m.target_system == self.cfg.system_id => {
+                self.set_mode_message(now, m);
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(sp) => {
                 let broadcast_ok = self.cfg.flavour == Flavour::ArduPilot;
@@ -586,11 +606,51 @@ impl Vehicle {
                     }
                 }
             }
-            MavMessage::REQUEST_DATA_STREAM(r) => {
+            MavMessage::REQUEST_DATA_STREAM(r)
                 if self.cfg.flavour == Flavour::ArduPilot
-                    && self.for_me(r.target_system, r.target_component, true)
+                    && self.for_me(r.target_system, r.target_component, true) =>
+            {
+                self.request_data_stream(now, r);
+            }
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if self.for_me(r.target_system, r.target_component, true) =>
+            {
+                for k in 0..self.params().len() {
+                    let m = self.param_value(k);
+                    self.outbox.push_back(m);
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r)
+                if self.for_me(r.target_system, r.target_component, true) =>
+            {
+                let k = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&k| k < self.params().len())
+                } else {
+                    self.param_index(&r.param_id)
+                };
+                match k {
+                    Some(k) => {
+                        let m = self.param_value(k);
+                        self.outbox.push_back(m);
+                    }
+                    // Both autopilots stay silent for an unknown name.
+                    None => {
+                        tracing::debug!(sys = self.cfg.system_id, "unknown parameter requested")
+                    }
+                }
+            }
+            MavMessage::PARAM_SET(ps) => {
+                if self.for_me(ps.target_system, ps.target_component, true)
+                    && let Some(k) = self.param_index(&ps.param_id)
                 {
-                    self.request_data_stream(now, r);
+                    if !ps.param_value.is_finite() {
+                        self.stats.non_finite += 1;
+                    } else {
+                        self.set_param(k, ps.param_value);
+                    }
+                    // The answer is the value now in force, whether or not it changed.
+                    let m = self.param_value(k);
+                    self.outbox.push_back(m);
                 }
             }
             MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
@@ -599,10 +659,118 @@ impl Vehicle {
                     ts1: ts.ts1,
                 }));
             }
-            _ => {
-                let _ = header;
-            }
+            _ => {}
         }
+    }
+
+    /// The parameters this simulator models, by their names on the real autopilot. Values
+    /// are in the autopilot's units (ArduPilot cm/s and cm where it uses them).
+    fn params(&self) -> &'static [(&'static str, MavParamType)] {
+        use MavParamType::*;
+        match self.cfg.flavour {
+            Flavour::Px4 => &[
+                ("COM_DISARM_LAND", MAV_PARAM_TYPE_REAL32),
+                ("COM_DISARM_PRFLT", MAV_PARAM_TYPE_REAL32),
+                ("COM_OF_LOSS_T", MAV_PARAM_TYPE_REAL32),
+                ("MAV_SYS_ID", MAV_PARAM_TYPE_INT32),
+                ("MIS_TAKEOFF_ALT", MAV_PARAM_TYPE_REAL32),
+                ("MPC_LAND_SPEED", MAV_PARAM_TYPE_REAL32),
+                ("MPC_TKO_SPEED", MAV_PARAM_TYPE_REAL32),
+                ("MPC_XY_CRUISE", MAV_PARAM_TYPE_REAL32),
+                ("RTL_RETURN_ALT", MAV_PARAM_TYPE_REAL32),
+            ],
+            Flavour::ArduPilot => &[
+                ("DISARM_DELAY", MAV_PARAM_TYPE_INT16),
+                ("GUID_TIMEOUT", MAV_PARAM_TYPE_REAL32),
+                ("LAND_SPEED", MAV_PARAM_TYPE_INT16),
+                ("RTL_ALT", MAV_PARAM_TYPE_INT32),
+                ("SYSID_THISMAV", MAV_PARAM_TYPE_INT16),
+                ("WPNAV_SPEED", MAV_PARAM_TYPE_REAL32),
+                ("WPNAV_SPEED_UP", MAV_PARAM_TYPE_REAL32),
+            ],
+        }
+    }
+
+    fn param_index(&self, id: &mavlink::types::CharArray<16>) -> Option<usize> {
+        let name = std::str::from_utf8(&id[..]).ok()?.trim_end_matches('\0');
+        self.params().iter().position(|(n, _)| *n == name)
+    }
+
+    fn param_get(&self, name: &str) -> f32 {
+        let p = &self.prof;
+        let c = &self.cfg;
+        let v = match name {
+            "COM_DISARM_LAND" => p.land_disarm_delay.as_secs_f64(),
+            "COM_DISARM_PRFLT" | "DISARM_DELAY" => p.preflight_disarm.as_secs_f64(),
+            "COM_OF_LOSS_T" => c.offboard_loss_timeout.as_secs_f64(),
+            "GUID_TIMEOUT" => c.guided_timeout.as_secs_f64(),
+            "MAV_SYS_ID" | "SYSID_THISMAV" => f64::from(c.system_id),
+            "MIS_TAKEOFF_ALT" => p.default_takeoff_alt,
+            "MPC_LAND_SPEED" => p.land_speed,
+            "LAND_SPEED" => p.land_speed * 100.0,
+            "MPC_TKO_SPEED" => p.takeoff_speed,
+            "WPNAV_SPEED_UP" => p.takeoff_speed * 100.0,
+            "MPC_XY_CRUISE" => p.cruise_speed,
+            "WPNAV_SPEED" => p.cruise_speed * 100.0,
+            "RTL_RETURN_ALT" => p.rtl_max_alt,
+            "RTL_ALT" => p.rtl_max_alt * 100.0,
+            _ => 0.0,
+        };
+        v as f32
+    }
+
+    /// Sets parameter `k`; out-of-range values and read-only parameters (system ids) keep
+    /// the value in force, as the autopilots do.
+    fn set_param(&mut self, k: usize, value: f32) {
+        let name = self.params()[k].0;
+        let v = f64::from(value);
+        let secs = |v: f64| Duration::try_from_secs_f64(v).ok().filter(|d| !d.is_zero());
+        let p = &mut self.prof;
+        let c = &mut self.cfg;
+        let positive = v > 0.0;
+        match name {
+            "COM_DISARM_LAND" => p.land_disarm_delay = secs(v).unwrap_or(p.land_disarm_delay),
+            "COM_DISARM_PRFLT" | "DISARM_DELAY" => {
+                p.preflight_disarm = secs(v).unwrap_or(p.preflight_disarm)
+            }
+            "COM_OF_LOSS_T" => c.offboard_loss_timeout = secs(v).unwrap_or(c.offboard_loss_timeout),
+            "GUID_TIMEOUT" => c.guided_timeout = secs(v).unwrap_or(c.guided_timeout),
+            "MIS_TAKEOFF_ALT" if positive => p.default_takeoff_alt = v,
+            "MPC_LAND_SPEED" if positive => p.land_speed = v,
+            "LAND_SPEED" if positive => p.land_speed = v / 100.0,
+            "MPC_TKO_SPEED" if positive => p.takeoff_speed = v,
+            "WPNAV_SPEED_UP" if positive => p.takeoff_speed = v / 100.0,
+            "MPC_XY_CRUISE" if positive => p.cruise_speed = v,
+            "WPNAV_SPEED" if positive => p.cruise_speed = v / 100.0,
+            "RTL_RETURN_ALT" if positive => p.rtl_max_alt = v,
+            "RTL_ALT" if positive => {
+                p.rtl_max_alt = v / 100.0;
+                p.rtl_min_alt = v / 100.0;
+            }
+            _ => tracing::debug!(
+                sys = self.cfg.system_id,
+                name,
+                value,
+                "parameter not changed"
+            ),
+        }
+    }
+
+    fn param_value(&self, k: usize) -> MavMessage {
+        let (name, ty) = self.params()[k];
+        let v = self.param_get(name);
+        // PX4 sends integers bytewise in the float; ArduPilot casts them.
+        let param_value = match (self.cfg.flavour, ty) {
+            (Flavour::Px4, MavParamType::MAV_PARAM_TYPE_INT32) => f32::from_bits(v as i32 as u32),
+            _ => v,
+        };
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value,
+            param_count: self.params().len() as u16,
+            param_index: k as u16,
+            param_id: name.into(),
+            param_type: ty,
+        })
     }
 
     fn for_me(&self, sys: u8, comp: u8, allow_broadcast: bool) -> bool {

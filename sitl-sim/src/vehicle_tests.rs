@@ -750,3 +750,90 @@ fn same_inputs_same_outputs() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn every_stream_message_survives_the_wire() {
+    let mut r = Rig::new(Flavour::Px4);
+    r.run_to(s(5.0));
+    let mut seen = std::collections::HashSet::new();
+    for (_, m) in &r.out {
+        let f = proto::wire::frame(GCS, m);
+        let mut st = proto::wire::WireStats::default();
+        let mut n = 0;
+        proto::wire::parse_datagram(&f, &mut st, |_, back| {
+            assert_eq!(&back, m);
+            n += 1;
+        });
+        assert_eq!(n, 1, "{m:?} did not parse back: {st:?}");
+        seen.insert(m.message_id());
+    }
+    for s in Stream::ALL {
+        assert!(seen.contains(&s.msg_id()), "{s:?} never sent");
+    }
+}
+
+fn param_set(r: &mut Rig, name: &str, v: f32) -> Option<f32> {
+    let before = r.out.len();
+    r.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: v,
+        target_system: 1,
+        target_component: 1,
+        param_id: name.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }));
+    r.out[before..].iter().find_map(|(_, m)| match m {
+        MavMessage::PARAM_VALUE(p) => Some(p.param_value),
+        _ => None,
+    })
+}
+
+#[test]
+fn parameters_read_set_and_take_effect() {
+    let mut r = Rig::new(Flavour::Px4);
+    r.gcs_heartbeat();
+    let before = r.out.len();
+    r.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    }));
+    let listed: Vec<_> = r.out[before..]
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::PARAM_VALUE(p) => Some(p.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(listed.len(), usize::from(listed[0].param_count));
+    let sysid = listed
+        .iter()
+        .find(|p| p.param_id.to_str().unwrap().starts_with("MAV_SYS_ID"))
+        .unwrap();
+    assert_eq!(sysid.param_value.to_bits(), 1, "PX4 integers are bytewise");
+    assert_eq!(param_set(&mut r, "MIS_TAKEOFF_ALT", 4.0), Some(4.0));
+    assert_eq!(param_set(&mut r, "COM_OF_LOSS_T", 2.0), Some(2.0));
+    assert_eq!(param_set(&mut r, "COM_OF_LOSS_T", f32::NAN), Some(2.0));
+    assert_eq!(param_set(&mut r, "NO_SUCH_PARAM", 1.0), None);
+    // The new loss timeout is the one the failsafe uses.
+    r.run_to(s(4.0));
+    r.stream_vel([0.0, 0.0, 0.0], 10.0, 1.2);
+    assert_eq!(r.mode(Mode::Offboard), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r.arm(), MavResult::MAV_RESULT_ACCEPTED);
+    r.stream_vel([0.0, 0.0, -1.0], 20.0, 2.0);
+    r.run_for(1.5);
+    assert_eq!(r.v.snapshot().mode, Mode::Offboard);
+    r.run_for(0.6);
+    assert_eq!(r.v.snapshot().mode, Mode::Rtl);
+    // ArduPilot: cm/s and GUID_TIMEOUT.
+    let mut a = Rig::new(Flavour::ArduPilot);
+    assert_eq!(param_set(&mut a, "LAND_SPEED", 80.0), Some(80.0));
+    assert_eq!(param_set(&mut a, "GUID_TIMEOUT", 1.0), Some(1.0));
+    a.airborne(3.0);
+    a.vel([1.0, 0.0, 0.0]);
+    a.run_for(1.5);
+    a.run_for(1.0);
+    assert!(
+        a.speed_h() < 0.2,
+        "GUID_TIMEOUT 1 s not applied: {}",
+        a.speed_h()
+    );
+}
