@@ -555,10 +555,31 @@ fn paper_cell(r: &Row, f: fn(&PaperRow) -> f64) -> String {
         .unwrap_or_else(|| "–".to_owned())
 }
 
+/// The command that makes this sweep again (the output directory aside).
+pub fn command_line(cfg: &SweepConfig) -> String {
+    let mut c = String::from("companion sweep");
+    for i in &cfg.inputs {
+        let _ = write!(c, " {}", i.display());
+    }
+    let _ = write!(c, " --seeds {}", cfg.seeds);
+    if cfg.first_seed != 1 {
+        let _ = write!(c, " --first-seed {}", cfg.first_seed);
+    }
+    if let Some(v) = &cfg.vary {
+        let values: Vec<String> = v.values.iter().map(|&x| format_value(x)).collect();
+        let _ = write!(c, " --vary {}={}", v.param.name(), values.join(","));
+    }
+    if cfg.plots {
+        c.push_str(" --plots");
+    }
+    c
+}
+
 /// table.md: Table I's layout (ours beside the paper's), then the further metrics.
 pub fn table_markdown(cfg: &SweepConfig, rows: &[Row], run_count: usize) -> String {
     let mut m = String::new();
     let last_seed = cfg.first_seed + cfg.seeds - 1;
+    let _ = writeln!(m, "`{}`\n", command_line(cfg));
     let _ = writeln!(
         m,
         "Sweep of {} case(s) over seeds {}..={} ({run_count} runs). Each cell is the mean ± the sample \
@@ -874,6 +895,25 @@ mod tests {
         assert_eq!(e("d=NaN"), VaryError::NotANumber("NaN".into()));
         assert_eq!(e("n=2.5"), VaryError::NotWhole(2.5));
         assert!(matches!(e("d=0:1:0.00001"), VaryError::TooMany { .. }));
+    }
+
+    #[test]
+    fn the_table_names_the_command_that_makes_it() {
+        let cfg = SweepConfig {
+            inputs: vec![PathBuf::from("configs/table")],
+            seeds: 20,
+            first_seed: 1,
+            out: PathBuf::from("out"),
+            vary: Some("passage_width=0.6:0.8:0.1".parse().unwrap()),
+            plots: false,
+        };
+        assert_eq!(
+            command_line(&cfg),
+            "companion sweep configs/table --seeds 20 --vary passage_width=0.6,0.7,0.8"
+        );
+        // The command parses back to the same values.
+        let spec = command_line(&cfg).rsplit(' ').next().unwrap().to_owned();
+        assert_eq!(spec.parse::<Vary>().unwrap(), cfg.vary.unwrap());
     }
 
     #[test]
