@@ -145,23 +145,25 @@ impl SimConfig {
     /// N, spawn points, obstacles and r_a from a scenario (start positions sampled with the
     /// scenario's seed when it lists none).
     pub fn from_scenario(flavour: Flavour, s: &Scenario) -> Result<Self, SimError> {
-        let origins = match &s.start_positions {
-            Some(p) => p.clone(),
-            None => proto::start::sample_start(
-                s.n,
-                s.start_center,
-                s.start_spread,
-                s.params.r_a,
-                &s.world,
-                s.run.seed,
-            )
-            .map_err(|e| SimError::Config(e.to_string()))?,
-        };
+        Self::from_scenario_seeded(flavour, s, s.run.seed)
+    }
+
+    /// Like [`SimConfig::from_scenario`] with another seed (a `--seed` override): the start
+    /// positions and the fault streams both follow it.
+    pub fn from_scenario_seeded(
+        flavour: Flavour,
+        s: &Scenario,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        // The same start positions the companion computes for this scenario and seed.
+        let origins = s
+            .start_positions(seed)
+            .map_err(|e| SimError::Config(e.to_string()))?;
         Ok(Self {
             origins,
             world: s.world.clone(),
             r_a: s.params.r_a,
-            seed: s.run.seed,
+            seed,
             ..Self::new(flavour, s.n)
         })
     }
@@ -450,15 +452,21 @@ impl SimHandle {
         rx.await.ok()
     }
 
-    /// Stops the run and returns its summary (collisions, counters).
-    pub async fn stop(self) -> Summary {
+    /// Asks the run to stop without waiting; [`SimHandle::wait`] then returns its summary.
+    pub fn request_stop(&self) {
         let _ = self.ctrl.send(Ctrl::Stop);
+    }
+
+    /// Stops the run and returns its summary (collisions, counters).
+    pub async fn stop(mut self) -> Summary {
+        self.request_stop();
         self.wait().await
     }
 
-    /// Waits for the run to end by itself (`stop_at`) and returns its summary.
-    pub async fn wait(self) -> Summary {
-        match self.task.await {
+    /// Waits for the run to end (`stop_at`, or after [`SimHandle::request_stop`]) and returns
+    /// its summary. Cancel-safe; do not call it again once it has returned.
+    pub async fn wait(&mut self) -> Summary {
+        match (&mut self.task).await {
             Ok(s) => s,
             Err(e) => std::panic::resume_unwind(e.into_panic()),
         }

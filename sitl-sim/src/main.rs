@@ -76,7 +76,8 @@ struct Args {
     /// Home of the formation origin: latitude, longitude (deg) and altitude (m AMSL).
     #[arg(long, num_args = 3, value_names = ["LAT", "LON", "ALT"], allow_negative_numbers = true)]
     home: Option<Vec<f64>>,
-    /// Seed of the link faults (default: the scenario's run.seed, else 1).
+    /// Seed of the start positions (when the scenario lists none) and of the link faults
+    /// (default: the scenario's run.seed, else 1).
     #[arg(long)]
     seed: Option<u64>,
     /// Packet loss probability on every link.
@@ -121,14 +122,12 @@ fn build(args: &Args) -> Result<SimConfig> {
     let mut cfg = match &args.scenario {
         Some(p) => {
             let s = Scenario::load(p)?;
-            let mut c = SimConfig::from_scenario(args.flavour, &s)?;
+            let seed = args.seed.unwrap_or(s.run.seed);
+            let c = SimConfig::from_scenario_seeded(args.flavour, &s, seed)?;
             if let Some(n) = args.vehicles
                 && n != s.n
             {
                 bail!("--vehicles {n} disagrees with the scenario's n = {}", s.n);
-            }
-            if c.origins.len() != s.n {
-                c.origins.truncate(s.n);
             }
             c
         }
@@ -264,19 +263,21 @@ async fn main() -> Result<()> {
         .init();
     let args = Args::parse();
     let cfg = build(&args)?;
-    let sim = Sim::spawn(cfg).await.context("starting the simulator")?;
+    let mut sim = Sim::spawn(cfg).await.context("starting the simulator")?;
     print!("{}", sim.ports());
     use std::io::Write;
     std::io::stdout().flush().ok();
-    let summary = if args.duration.is_some() {
-        tokio::select! {
-            s = sim.wait() => s,
+    // Ends at --duration (sim time) or on Ctrl-C, whichever comes first.
+    let finished = tokio::select! {
+        s = sim.wait() => Some(s),
+        r = tokio::signal::ctrl_c() => {
+            r.context("waiting for Ctrl-C")?;
+            None
         }
-    } else {
-        tokio::signal::ctrl_c()
-            .await
-            .context("waiting for Ctrl-C")?;
-        sim.stop().await
+    };
+    let summary = match finished {
+        Some(s) => s,
+        None => sim.stop().await,
     };
     let json = serde_json::to_string_pretty(&summary)?;
     std::fs::write(&args.summary, json + "\n")

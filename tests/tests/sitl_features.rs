@@ -286,6 +286,7 @@ fn lockstep_run(seed: u64) -> (Vec<String>, Summary, f64) {
         }
     }
     let wall = wall.elapsed().as_secs_f64();
+    let mut sim = sim;
     let s = rt.block_on(sim.wait());
     (log, s, wall)
 }
