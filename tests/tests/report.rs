@@ -494,3 +494,51 @@ fn a_missing_or_incomplete_run_directory_is_named_in_the_error() {
     let e = write_report(&partial).unwrap_err();
     assert!(e.to_string().contains(SCENARIO_TOML), "{e}");
 }
+
+#[test]
+fn a_vehicle_lost_mid_flight_ends_its_path_and_its_pairs() {
+    // A flight stops recording a vehicle it lost: drop UAV 4 from step 800 on.
+    let run = five_uavs();
+    let lost = fresh_dir("lost");
+    std::fs::create_dir_all(&lost).unwrap();
+    for f in ["metrics.csv", "summary.json", SCENARIO_TOML] {
+        std::fs::copy(run.dir.join(f), lost.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(run.dir.join("trajectory.csv")).unwrap();
+    let kept: Vec<&str> = text
+        .lines()
+        .filter(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            !(f[2] == "3" && f[0].parse::<u64>().is_ok_and(|s| s > 800))
+        })
+        .collect();
+    std::fs::write(lost.join("trajectory.csv"), kept.join("\n") + "\n").unwrap();
+    write_report(&lost).unwrap_or_else(|e| panic!("{e}"));
+
+    let fig = read_figure(&lost.join("trajectories.svg"));
+    let map = biggest(&fig.plots);
+    let mut lengths: Vec<usize> = series(&fig)
+        .into_iter()
+        .filter(|p| p.points.iter().all(|&q| map.holds(q)))
+        .map(|p| p.points.len())
+        .collect();
+    lengths.sort_unstable();
+    assert_eq!(lengths.len(), 5, "every UAV keeps its path");
+    assert!(
+        lengths[0] < lengths[1] * 6 / 10,
+        "UAV 4's path ends early: {lengths:?}"
+    );
+
+    let pairs = read_figure(&lost.join("pair_distances.svg"));
+    let plot = biggest(&pairs.plots);
+    let ends: Vec<f64> = series(&pairs)
+        .iter()
+        .map(|l| l.points.iter().map(|p| p.0).fold(f64::MIN, f64::max))
+        .collect();
+    assert_eq!(ends.len(), 10);
+    let short = ends.iter().filter(|&&x| x < plot.x + 0.6 * plot.w).count();
+    assert_eq!(
+        short, 4,
+        "the four pairs with UAV 4 end when it is lost: {ends:?}"
+    );
+}

@@ -3,6 +3,7 @@
 
 use super::ReportError;
 use crate::output::{METRICS_CSV, SUMMARY_JSON, TRAJECTORY_CSV};
+use proto::vshape::leader_index;
 use proto::{Scenario, Vec2, v2};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -22,7 +23,8 @@ pub struct MetricsRow {
     pub reconfiguration_active: usize,
 }
 
-/// Everything a report draws, sample-major: `positions[k][i]` is UAV `i` at sample `k`.
+/// Everything a report draws, sample-major: `positions[k][i]` is UAV `i` at sample `k`,
+/// meaningful where `present[k][i]` (a flight that lost a vehicle stops recording it).
 #[derive(Clone, Debug)]
 pub struct RunData {
     pub dir: PathBuf,
@@ -33,6 +35,7 @@ pub struct RunData {
     pub n: usize,
     pub metrics: Vec<MetricsRow>,
     pub positions: Vec<Vec<Vec2>>,
+    pub present: Vec<Vec<bool>>,
     /// Whether UAV `i`'s reconfiguration term was active at sample `k` (`r` in trajectory.csv).
     pub reconfiguring: Vec<Vec<bool>>,
 }
@@ -56,7 +59,8 @@ impl RunData {
             })?;
         let n = scenario.n;
         let metrics = parse_metrics(&dir.join(METRICS_CSV))?;
-        let (positions, reconfiguring) = parse_trajectory(&dir.join(TRAJECTORY_CSV), n, &metrics)?;
+        let (positions, present, reconfiguring) =
+            parse_trajectory(&dir.join(TRAJECTORY_CSV), n, &metrics)?;
         if metrics.is_empty() {
             return Err(ReportError::Empty(dir.join(METRICS_CSV)));
         }
@@ -67,8 +71,28 @@ impl RunData {
             n,
             metrics,
             positions,
+            present,
             reconfiguring,
         })
+    }
+
+    /// Position of UAV `i` at sample `k`, if it was recorded.
+    pub fn at(&self, k: usize, i: usize) -> Option<Vec2> {
+        self.present[k][i].then(|| self.positions[k][i])
+    }
+
+    /// The UAVs recorded at sample `k`, in slot order.
+    pub fn formation(&self, k: usize) -> Vec<(usize, Vec2)> {
+        (0..self.n)
+            .filter_map(|i| self.at(k, i).map(|p| (i, p)))
+            .collect()
+    }
+
+    /// The leader at sample `k`: the middle slot of the UAVs recorded then, as the controller
+    /// closes up a formation that lost a vehicle.
+    pub fn leader(&self, k: usize) -> Option<Vec2> {
+        let f = self.formation(k);
+        f.get(leader_index(f.len())).map(|&(_, p)| p)
     }
 
     /// The summary's `reached_goal` (false when absent).
@@ -222,10 +246,12 @@ fn parse_metrics(path: &Path) -> Result<Vec<MetricsRow>, ReportError> {
     Ok(rows)
 }
 
-type Samples = (Vec<Vec<Vec2>>, Vec<Vec<bool>>);
+type Samples = (Vec<Vec<Vec2>>, Vec<Vec<bool>>, Vec<Vec<bool>>);
 
 /// Groups trajectory rows by step, in the order of metrics.csv, so both files describe the
-/// same samples; a step present in one file only is an error, not a silent misalignment.
+/// same samples; a step present in one file only is an error, not a silent misalignment. A
+/// UAV may be missing from some samples (a flight that lost it); one recorded nowhere is an
+/// error.
 fn parse_trajectory(path: &Path, n: usize, metrics: &[MetricsRow]) -> Result<Samples, ReportError> {
     let text = read(path)?;
     let mut lines = text.lines();
@@ -264,14 +290,12 @@ fn parse_trajectory(path: &Path, n: usize, metrics: &[MetricsRow]) -> Result<Sam
         positions[sample][uav] = v2(csv.number(&f, ln, "x")?, csv.number(&f, ln, "y")?);
         reconfiguring[sample][uav] = csv.field(&f, ln, "active")?.contains('r');
     }
-    for (k, sample) in seen.iter().enumerate() {
-        if let Some(i) = sample.iter().position(|s| !s) {
-            return Err(ReportError::Parse {
-                path: path.to_owned(),
-                line: 0,
-                message: format!("step {} has no position for uav {i}", metrics[k].step),
-            });
-        }
+    if let Some(i) = (0..n).find(|&i| seen.iter().all(|s| !s[i])) {
+        return Err(ReportError::Parse {
+            path: path.to_owned(),
+            line: 0,
+            message: format!("uav {i} has no row at all (the scenario has n = {n})"),
+        });
     }
-    Ok((positions, reconfiguring))
+    Ok((positions, seen, reconfiguring))
 }

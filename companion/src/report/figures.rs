@@ -104,10 +104,9 @@ fn map_view(run: &RunData) -> (Vec2, Vec2) {
             (v2(x0 - 1.0, y0 - 1.0), v2(x1 + 1.0, y1 + 1.0))
         }
     };
-    for p in run
-        .positions
-        .iter()
-        .flatten()
+    for p in (0..run.positions.len())
+        .flat_map(|k| run.formation(k))
+        .map(|(_, p)| p)
         .filter(|p| p.x.is_finite() && p.y.is_finite())
     {
         if p.x < lo.x || p.y < lo.y || p.x > hi.x || p.y > hi.y {
@@ -178,8 +177,12 @@ fn place_labels(
     out
 }
 
-fn formation_points(run: &RunData, sample: usize) -> Vec<(f64, f64)> {
-    run.positions[sample].iter().map(|p| (p.x, p.y)).collect()
+/// The UAVs recorded at `sample`: their slots, and positions as chart points.
+fn formation_points(run: &RunData, sample: usize) -> (Vec<usize>, Vec<(f64, f64)>) {
+    run.formation(sample)
+        .into_iter()
+        .map(|(i, p)| (i, (p.x, p.y)))
+        .unzip()
 }
 
 /// Trajectories over the map, the formation at the key moments with their step, and a row
@@ -297,26 +300,28 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
 
         let stride = run.positions.len().div_ceil(MAX_PATH_POINTS).max(1);
         for i in 0..n {
-            let mut path: Vec<(f64, f64)> = run
-                .positions
+            let recorded: Vec<usize> = (0..run.positions.len())
+                .filter(|&k| run.present[k][i])
+                .collect();
+            let mut path: Vec<(f64, f64)> = recorded
                 .iter()
                 .step_by(stride)
-                .map(|s| (s[i].x, s[i].y))
+                .map(|&k| (run.positions[k][i].x, run.positions[k][i].y))
                 .collect();
-            if let Some(p) = run.positions.last() {
-                path.push((p[i].x, p[i].y));
+            if let Some(&k) = recorded.last() {
+                path.push((run.positions[k][i].x, run.positions[k][i].y));
             }
             chart.draw_series(LineSeries::new(path, uav_color(i, n).stroke_width(2)))?;
         }
         let mut boxes = Vec::new();
         let mut labels = Vec::new();
         for m in moments {
-            let pts = formation_points(run, m.sample);
+            let (ids, pts) = formation_points(run, m.sample);
             chart.draw_series(std::iter::once(PathElement::new(
                 pts.clone(),
                 INK.stroke_width(1),
             )))?;
-            for (i, p) in pts.iter().enumerate() {
+            for (&i, p) in ids.iter().zip(&pts) {
                 chart.draw_series(std::iter::once(Circle::new(
                     *p,
                     4,
@@ -366,9 +371,9 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
         let boxes: Vec<(Vec2, Vec2)> = moments
             .iter()
             .map(|m| {
-                let p = &run.positions[m.sample];
-                let (x0, x1) = extent(p.iter().map(|q| q.x));
-                let (y0, y1) = extent(p.iter().map(|q| q.y));
+                let p = run.formation(m.sample);
+                let (x0, x1) = extent(p.iter().map(|q| q.1.x));
+                let (y0, y1) = extent(p.iter().map(|q| q.1.y));
                 (v2(x0, y0), v2(x1, y1))
             })
             .collect();
@@ -435,7 +440,7 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
                 .min(m.sample);
             for i in 0..n {
                 let trail: Vec<(f64, f64)> = (trail_from..=m.sample)
-                    .map(|k| run.positions[k][i])
+                    .filter_map(|k| run.at(k, i))
                     .filter(|p| p.x >= wlo.x && p.x <= whi.x && p.y >= wlo.y && p.y <= whi.y)
                     .map(|p| (p.x, p.y))
                     .collect();
@@ -446,14 +451,14 @@ pub fn trajectories(run: &RunData, moments: &[Moment]) -> FigResult<String> {
                     )))?;
                 }
             }
-            let pts = formation_points(run, m.sample);
+            let (ids, pts) = formation_points(run, m.sample);
             c.draw_series(std::iter::once(PathElement::new(
                 pts.clone(),
                 INK.stroke_width(1),
             )))?;
-            let l = leader_index(n);
-            for (i, p) in pts.iter().enumerate() {
-                let r = if i == l { 7 } else { 6 };
+            let l = ids.get(leader_index(ids.len())).copied();
+            for (&i, p) in ids.iter().zip(&pts) {
+                let r = if Some(i) == l { 7 } else { 6 };
                 c.draw_series(std::iter::once(Circle::new(
                     *p,
                     r,
@@ -597,8 +602,8 @@ pub fn pair_distances(run: &RunData) -> FigResult<String> {
             let pts = run
                 .metrics
                 .iter()
-                .zip(&run.positions)
-                .map(|(m, p)| (m.t, (p[i] - p[j]).norm()))
+                .enumerate()
+                .filter_map(|(k, m)| Some((m.t, (run.at(k, i)? - run.at(k, j)?).norm())))
                 .collect();
             Series::line(
                 format!("UAVs {}–{}", i + 1, j + 1),

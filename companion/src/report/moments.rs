@@ -5,7 +5,6 @@
 //! the same moments as a simulation.
 
 use super::data::RunData;
-use proto::vshape::leader_index;
 use proto::{Vec2, World};
 
 /// The V counts as formed when the mean follower distance to its slot is at most this
@@ -126,26 +125,27 @@ pub fn key_moments(run: &RunData) -> Vec<Moment> {
         |from: usize, to: usize| (from..to).find(|&k| run.metrics[k].formation_error <= formed_tol);
 
     let mut out = vec![at(MomentKind::Start, 0)];
-    let leader = leader_index(run.n);
     let axis_start = sc.start_center;
     let dir = (sc.goal - axis_start).try_normalize(1e-12);
     let passage = find_passage(&sc.world, axis_start, sc.goal);
     match (passage, dir) {
         (Some(p), Some(dir)) => {
             let along = |q: Vec2| (q - axis_start).dot(&dir);
-            let entering = (0..=last).find(|&k| along(run.positions[k][leader]) >= p.s_in);
+            let entering = (0..=last).find(|&k| run.leader(k).is_some_and(|q| along(q) >= p.s_in));
             if let Some(f) = formed(1, entering.unwrap_or(last + 1)) {
                 out.push(at(MomentKind::Formed, f));
             }
             if let Some(e) = entering {
                 out.push(at(MomentKind::Entering, e));
                 let middle = 0.5 * (p.s_in + p.s_out);
-                if let Some(i) = (e..=last).find(|&k| along(run.positions[k][leader]) >= middle) {
+                if let Some(i) =
+                    (e..=last).find(|&k| run.leader(k).is_some_and(|q| along(q) >= middle))
+                {
                     out.push(at(MomentKind::Inside, i));
                 }
                 // Re-formed: the whole formation is out of the passage and back in its V.
                 if let Some(clear) =
-                    (e..=last).find(|&k| run.positions[k].iter().all(|&q| along(q) > p.s_out))
+                    (e..=last).find(|&k| run.formation(k).iter().all(|&(_, q)| along(q) > p.s_out))
                     && let Some(r) = formed(clear, last + 1)
                 {
                     out.push(at(MomentKind::Reformed, r));
