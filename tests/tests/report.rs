@@ -407,6 +407,7 @@ fn reconfiguration_has_a_count_and_a_lane_per_uav() {
         assert_eq!(fig.plots.len(), 2, "count and lanes");
         let count = series(&fig);
         assert_eq!(count.len(), 1, "one count series");
+        assert_spans(&fig, "reconfiguration.svg", run);
         // Lanes: bars in UAV colours inside the lower plotting area.
         let lanes = fig
             .plots
