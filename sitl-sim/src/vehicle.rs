@@ -1020,7 +1020,7 @@ impl Vehicle {
                     Some(Duration::from_micros(us as u64).max(self.cfg.physics_dt))
                 };
                 let k = s as usize;
-                self.streams[k] = (iv, now);
+                self.streams[k] = (iv, iv.map_or(now, |iv| on_grid(now, iv)));
                 MAV_RESULT_ACCEPTED
             }
             MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
@@ -1291,7 +1291,8 @@ impl Vehicle {
             _ => &[],
         };
         for s in group {
-            self.streams[*s as usize] = (iv.map(|d| d.max(self.cfg.physics_dt)), now);
+            let iv = iv.map(|d| d.max(self.cfg.physics_dt));
+            self.streams[*s as usize] = (iv, iv.map_or(now, |iv| on_grid(now, iv)));
         }
     }
 
@@ -1537,7 +1538,7 @@ impl Vehicle {
                             .min(1.0)
                     };
                     let limit = (self.prof.takeoff_speed * ramp).max(0.1);
-                    v[2] = (1.5 * (-alt - p[2])).max(-limit);
+                    v[2] = (kp * (-alt - p[2])).max(-limit);
                     v
                 }
             }
@@ -1854,3 +1855,12 @@ impl Vehicle {
 #[cfg(test)]
 #[path = "vehicle_tests.rs"]
 mod tests;
+
+/// The first multiple of `iv` since boot at or after `now`. Streams restarted by a request
+/// stay on a grid shared by every vehicle of the fleet, so in lock-step all vehicles sample
+/// at the same instants and a client sees the whole formation at once.
+fn on_grid(now: Duration, iv: Duration) -> Duration {
+    let iv_ns = iv.as_nanos().max(1);
+    let k = now.as_nanos().div_ceil(iv_ns);
+    Duration::from_nanos(u64::try_from(k * iv_ns).unwrap_or(u64::MAX))
+}
