@@ -352,6 +352,7 @@ pub struct Vehicle {
     guided_vel_at: Option<Duration>,
     gcs_heard: bool,
     status_announced_ready: bool,
+    boot_ack_sent: bool,
     streams: [(Option<Duration>, Duration); 7],
     outbox: VecDeque<MavMessage>,
     stats: VehicleStats,
@@ -415,6 +416,7 @@ impl Vehicle {
             guided_vel_at: None,
             gcs_heard: false,
             status_announced_ready: false,
+            boot_ack_sent: false,
             streams,
             outbox: VecDeque::new(),
             stats: VehicleStats::default(),
@@ -492,6 +494,9 @@ impl Vehicle {
                 // A stream that waits for its data (positions before the estimate) resumes then.
                 next = next.min(self.streams[k].1.max(self.cfg.boot_delay));
             }
+        }
+        if self.cfg.flavour == Flavour::Px4 && !self.boot_ack_sent {
+            next = next.min(Duration::from_secs(1));
         }
         if !self.ready(self.t) {
             next = next.min(self.cfg.boot_delay);
@@ -1427,6 +1432,13 @@ impl Vehicle {
 
     /// Timers that depend only on sim time: failsafes, time-outs, auto-disarm, boot.
     fn run_timers(&mut self, now: Duration) {
+        // PX4 SITL sends one unrequested COMMAND_ACK for command 211 while it boots (seen on
+        // the real one); clients must ignore ACKs they did not ask for.
+        if self.cfg.flavour == Flavour::Px4 && !self.boot_ack_sent && now >= Duration::from_secs(1)
+        {
+            self.boot_ack_sent = true;
+            self.ack(MavCmd::MAV_CMD_DO_GRIPPER, MavResult::MAV_RESULT_ACCEPTED);
+        }
         if self.ready(now) && !self.status_announced_ready {
             self.status_announced_ready = true;
             if self.cfg.flavour == Flavour::ArduPilot {

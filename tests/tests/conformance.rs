@@ -564,3 +564,73 @@ fn px4_bad_input_is_ignored() {
 fn ardupilot_bad_input_is_ignored() {
     bad_input(Flavour::ArduPilot);
 }
+
+/// Arming before the position estimate is ready is refused with the autopilot's code and
+/// text, then accepted. Only on the bundled SITL: a real vehicle under test booted long ago.
+fn arming_waits_for_the_estimate(flavour: Flavour, refused: MavResult, text: &str) {
+    let Some(rig) = Rig::start(flavour) else {
+        return;
+    };
+    let c = &rig.client;
+    if c.target.external {
+        return;
+    }
+    assert!(c.wait_peer(5.0));
+    c.sleep(1.0);
+    let m = c.mark();
+    assert_eq!(c.arm(true), Some(refused));
+    assert!(
+        c.wait_for(m, 1.0, |msg| matches!(msg, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap_or("").contains(text)))
+            .is_some(),
+        "no STATUSTEXT containing {text:?}"
+    );
+    assert!(c.wait_ready(30.0));
+    if flavour == Flavour::ArduPilot {
+        assert_eq!(
+            c.set_mode(Mode::Offboard),
+            Some(MavResult::MAV_RESULT_ACCEPTED)
+        );
+    }
+    assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(c.arm(false), Some(MavResult::MAV_RESULT_ACCEPTED));
+}
+
+#[test]
+fn px4_arming_waits_for_the_estimate() {
+    arming_waits_for_the_estimate(
+        Flavour::Px4,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "Resolve system health failures",
+    );
+}
+
+#[test]
+fn ardupilot_arming_waits_for_the_estimate() {
+    arming_waits_for_the_estimate(
+        Flavour::ArduPilot,
+        MavResult::MAV_RESULT_FAILED,
+        "Need Position Estimate",
+    );
+}
+
+#[test]
+fn px4_land_is_accepted_disarmed() {
+    let Some(rig) = Rig::start(Flavour::Px4) else {
+        return;
+    };
+    let c = &rig.client;
+    assert!(c.wait_ready(30.0));
+    let m = c.mark();
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert!(c.wait_mode(m, 2.5, Mode::Land).is_some());
+    assert!(!c.armed());
+    // Back to Hold for whoever comes next.
+    assert_eq!(
+        c.set_mode(Mode::Loiter),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+}
