@@ -649,13 +649,9 @@ impl Driver {
         let mut spins = 0u32;
         // The clock starts when every vehicle has heard from a client (or after a while), so
         // that a client's first messages land at t = 0 however long it took to start.
-        let heard_all = |d: &Self| d.peers.iter().all(|p| p.is_some());
         let start_deadline = start + timeout.saturating_mul(20).max(Duration::from_secs(5));
         self.advance(Duration::ZERO);
-        let mut pending_peers: Vec<Option<SocketAddr>> = self.peers.clone();
-        // Remotes count as "not heard yet": forget them while waiting for clients.
-        let heard: Vec<bool> = vec![false; self.peers.len()];
-        let mut heard = heard;
+        let mut heard = vec![false; self.peers.len()];
         while !heard.iter().all(|h| *h) && Instant::now() < start_deadline {
             self.flush();
             tokio::select! {
@@ -663,19 +659,20 @@ impl Driver {
                 c = ctrl.recv() => if !self.control(c) { return },
                 d = data.recv() => {
                     let Some(d) = d else { return };
-                    let from = d.from;
-                    let mut hit = vec![];
-                    self.fleet.on_datagram(d.route, &d.bytes, |i| hit.push(i));
-                    for i in hit {
+                    let peers = &mut self.peers;
+                    self.fleet.on_datagram(d.route, &d.bytes, |i| {
                         heard[i] = true;
-                        pending_peers[i] = Some(from);
-                    }
-                    self.peers = pending_peers.clone();
+                        peers[i] = Some(d.from);
+                    });
                 }
                 _ = tokio::time::sleep_until(start_deadline) => {}
             }
         }
-        let _ = heard_all;
+        if !heard.iter().all(|h| *h) {
+            tracing::info!(
+                "lock-step: not every vehicle heard from a client; starting the clock anyway"
+            );
+        }
         loop {
             self.flush();
             if self.finished() {
