@@ -808,12 +808,15 @@ impl Vehicle {
         self.mode = mode;
         let pos = self.pos;
         match mode {
-            Mode::Offboard => {
-                if self.cfg.flavour == Flavour::ArduPilot && !self.on_ground {
+            Mode::Offboard => match self.cfg.flavour {
+                Flavour::ArduPilot if !self.on_ground => {
                     self.control = Control::Hold(pos);
                     self.guided_vel_at = None;
                 }
-            }
+                // PX4 flies the latest set-point from the moment it enters OFFBOARD.
+                Flavour::Px4 if self.armed => self.apply_offboard(now),
+                _ => {}
+            },
             Mode::Loiter | Mode::PosHold | Mode::AltHold | Mode::Stabilize | Mode::Brake => {
                 if !self.on_ground {
                     self.control = Control::Hold(pos);
@@ -1191,6 +1194,9 @@ impl Vehicle {
         self.touchdown_at = None;
         if self.cfg.flavour == Flavour::Px4 {
             self.text(MavSeverity::MAV_SEVERITY_INFO, "Armed by external command");
+            if self.mode == Mode::Offboard {
+                self.apply_offboard(now);
+            }
             if let Control::Takeoff { alt, xy, .. } = self.control {
                 self.control = Control::Takeoff {
                     alt,
