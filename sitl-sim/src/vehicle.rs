@@ -598,6 +598,26 @@ impl Vehicle {
                 self.ack(c.command, r);
                 self.after_command(now, c, r);
             }
+            // COMMAND_INT carries the same commands; x and y are integers (degE7 for global
+            // positions), which none of the commands handled here uses.
+            MavMessage::COMMAND_INT(ci)
+                if self.for_me(ci.target_system, ci.target_component, true) =>
+            {
+                let c = COMMAND_LONG_DATA {
+                    param1: ci.param1,
+                    param2: ci.param2,
+                    param3: ci.param3,
+                    param4: ci.param4,
+                    param5: ci.x as f32,
+                    param6: ci.y as f32,
+                    param7: ci.z,
+                    command: ci.command,
+                    target_system: ci.target_system,
+                    target_component: ci.target_component,
+                    confirmation: 0,
+                };
+                self.handle_message(now, header, &MavMessage::COMMAND_LONG(c));
+            }
             MavMessage::SET_MODE(m) if m.target_system == self.cfg.system_id => {
                 self.set_mode_message(now, m);
             }

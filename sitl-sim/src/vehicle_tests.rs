@@ -843,3 +843,23 @@ fn parameters_read_set_and_take_effect() {
         a.speed_h()
     );
 }
+
+#[test]
+fn command_int_is_handled_like_command_long() {
+    let mut r = Rig::new(Flavour::ArduPilot);
+    r.run_to(s(6.0));
+    let before = r.out.len();
+    r.send(MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+        param1: 1.0,
+        param2: 4.0,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        target_system: 1,
+        target_component: 1,
+        frame: MavFrame::MAV_FRAME_GLOBAL,
+        ..Default::default()
+    }));
+    assert!(r.out[before..].iter().any(|(_, m)| matches!(m,
+        MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_DO_SET_MODE
+            && a.result == MavResult::MAV_RESULT_ACCEPTED)));
+    assert_eq!(r.v.snapshot().mode, Mode::Offboard);
+}
