@@ -4,7 +4,7 @@
 use crate::faults::{FaultPipe, FaultSpec, FaultStats};
 use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
 use crate::wire::{self, WireStats};
-use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
 use mavlink::{MavHeader, Message};
 use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
 use proto::{Vec2, World, v2};
@@ -311,6 +311,9 @@ impl Fleet {
             }
         });
         self.unroutable += unroutable;
+        if stats.undecodable > 0 {
+            self.answer_unknown_commands(route, bytes);
+        }
         match route {
             Route::Vehicle(i) => self.members[i].wire.add(&stats),
             // Errors on the shared port are booked on the first vehicle.
@@ -320,6 +323,39 @@ impl Fleet {
             if *h {
                 routed(i);
             }
+        }
+    }
+
+    /// COMMAND_LONG frames whose command id the dialect does not know are dropped by the
+    /// decoder, yet the real autopilots answer them UNSUPPORTED. The ACK is built by hand
+    /// because the generated types cannot hold an unknown command either.
+    fn answer_unknown_commands(&mut self, route: Route, bytes: &[u8]) {
+        let now = self.now;
+        for (sys, comp, command) in unknown_commands(bytes) {
+            let target = match route {
+                Route::Vehicle(i) => Some(i),
+                Route::Shared => self
+                    .members
+                    .iter()
+                    .position(|m| m.v.config().system_id == sys),
+            };
+            let Some(i) = target else { continue };
+            let m = &mut self.members[i];
+            let me = m.v.config().system_id;
+            if m.dead || !(sys == me || sys == 0) || !(comp == AUTOPILOT_COMPONENT || comp == 0) {
+                continue;
+            }
+            m.v.count_unsupported_command();
+            tracing::debug!(vehicle = i, command, "unknown command id: UNSUPPORTED");
+            let mut f = vec![0xFD, 3, 0, 0, m.seq, me, AUTOPILOT_COMPONENT];
+            m.seq = m.seq.wrapping_add(1);
+            let id = COMMAND_ACK_ID.to_le_bytes();
+            f.extend_from_slice(&id[..3]);
+            f.extend_from_slice(&command.to_le_bytes());
+            f.push(MavResult::MAV_RESULT_UNSUPPORTED as u8);
+            let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(COMMAND_ACK_ID));
+            f.extend_from_slice(&crc.to_le_bytes());
+            m.outbound.push(now, (None, f));
         }
     }
 
@@ -543,5 +579,137 @@ impl Fleet {
             unroutable: self.unroutable,
             vehicles,
         }
+    }
+}
+
+const COMMAND_LONG_ID: u32 = 76;
+const COMMAND_ACK_ID: u32 = 77;
+
+/// (target system, target component, command id) of every CRC-valid MAVLink 2 COMMAND_LONG in
+/// `buf` whose command the dialect cannot decode.
+fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16)> {
+    let mut out = vec![];
+    let mut i = 0;
+    while i + 12 <= buf.len() {
+        if buf[i] != 0xFD {
+            i += 1;
+            continue;
+        }
+        let len = buf[i + 1] as usize;
+        let sig = if buf[i + 2] & 1 != 0 { 13 } else { 0 };
+        let total = 12 + len + sig;
+        if i + total > buf.len() {
+            break;
+        }
+        let f = &buf[i..i + total];
+        let msgid = u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16;
+        let crc = u16::from_le_bytes([f[10 + len], f[11 + len]]);
+        if msgid != COMMAND_LONG_ID
+            || crc != mavlink::calculate_crc(&f[1..10 + len], MavMessage::extra_crc(msgid))
+        {
+            i += 1;
+            continue;
+        }
+        let payload = &f[10..10 + len];
+        if MavMessage::parse(mavlink::MavlinkVersion::V2, msgid, payload).is_err() {
+            // MAVLink 2 trims trailing zeros: extend to the full 33-byte payload.
+            let mut p = [0u8; 33];
+            let n = payload.len().min(33);
+            p[..n].copy_from_slice(&payload[..n]);
+            out.push((p[30], p[31], u16::from_le_bytes([p[28], p[29]])));
+        }
+        i += total;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd};
+    use proto::autopilot::Flavour;
+
+    fn fleet(n: usize, r_a: f64, origins: Vec<Vec2>) -> Fleet {
+        Fleet::new(FleetConfig {
+            vehicles: (0..n)
+                .map(|i| VehicleConfig::new(Flavour::Px4, proto::autopilot::system_id(i)))
+                .collect(),
+            origins,
+            faults: vec![FaultSpec::default(); n],
+            world: World::new(vec![]),
+            r_a,
+            seed: 1,
+        })
+    }
+
+    const GCS: MavHeader = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+
+    #[test]
+    fn unknown_command_ids_are_answered_unsupported() {
+        let mut f = fleet(1, 0.3, vec![v2(0.0, 0.0)]);
+        let mut frame = wire::frame(
+            GCS,
+            &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 1.0,
+                command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            }),
+        );
+        // Put command id 0xBEEF in (payload bytes 28-29) and fix the CRC.
+        let len = frame[1] as usize;
+        frame[10 + 28] = 0xEF;
+        frame[10 + 29] = 0xBE;
+        let crc = mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(76));
+        frame[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+        f.on_datagram(Route::Vehicle(0), &frame, |_| {});
+        f.advance(Duration::from_millis(1));
+        let mut acks = vec![];
+        while let Some((_, b)) = f.poll_transmit() {
+            if b[7] == 77 {
+                acks.push(b);
+            }
+        }
+        assert_eq!(acks.len(), 1);
+        assert_eq!(&acks[0][10..13], &[0xEF, 0xBE, 3]);
+        // A well-formed frame the receiver checks like any other.
+        let crc = mavlink::calculate_crc(&acks[0][1..13], MavMessage::extra_crc(77));
+        assert_eq!(&acks[0][13..15], &crc.to_le_bytes());
+        assert_eq!(f.summary().vehicles[0].vehicle.commands_rejected, 1);
+    }
+
+    #[test]
+    fn pair_collisions_open_and_close() {
+        let mut f = fleet(2, 0.5, vec![v2(0.0, 0.0), v2(0.0, 0.4)]);
+        f.advance(Duration::from_millis(50));
+        let s = f.summary();
+        assert_eq!(s.collision_count, 1);
+        assert_eq!(s.collisions[0].kind, CollisionKind::Pair { a: 0, b: 1 });
+        assert!((s.min_pair_distance_m - 0.4).abs() < 1e-9);
+        assert!(s.collisions[0].end_s >= 0.04);
+    }
+
+    #[test]
+    fn a_killed_vehicle_goes_silent() {
+        let mut f = fleet(2, 0.3, vec![v2(0.0, 0.0), v2(0.0, 2.0)]);
+        f.advance(Duration::from_secs(1));
+        while f.poll_transmit().is_some() {}
+        f.kill(0);
+        while f.now() < Duration::from_secs(3) {
+            let next = f.poll_timeout().min(Duration::from_secs(3));
+            f.advance(next);
+        }
+        let mut from = [0usize; 2];
+        while let Some((i, _)) = f.poll_transmit() {
+            from[i] += 1;
+        }
+        assert_eq!(from[0], 0);
+        assert!(from[1] > 50);
+        assert!(f.is_dead(0));
     }
 }

@@ -431,6 +431,13 @@ impl Vehicle {
         self.stats
     }
 
+    /// Books a command the decoder could not read (an unknown command id) that the fleet
+    /// answered UNSUPPORTED on the vehicle's behalf.
+    pub fn count_unsupported_command(&mut self) {
+        self.stats.commands += 1;
+        self.stats.commands_rejected += 1;
+    }
+
     pub fn snapshot(&self) -> Snapshot {
         Snapshot {
             pos_ned: self.pos,
