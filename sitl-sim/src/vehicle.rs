@@ -900,9 +900,11 @@ impl Vehicle {
 
     fn offboard_available(&self, now: Duration) -> bool {
         match (self.last_sp, self.sp_stream_start) {
+            // PX4 takes the signal as valid once it has streamed (> 2 Hz) for more than a
+            // second, and as lost after COM_OF_LOSS_T without a set-point.
             (Some(last), Some(start)) => {
                 now.saturating_sub(last) < self.cfg.offboard_loss_timeout
-                    && last.saturating_sub(start) >= Duration::from_millis(900)
+                    && now.saturating_sub(start) >= Duration::from_secs(1)
             }
             _ => false,
         }
