@@ -250,8 +250,8 @@ impl Stream {
         }
     }
 
-    /// The rate `interval_us = 0` ("default") selects: ArduPilot's is the rate its stream
-    /// group would use, which for the position group on SITL is 4 Hz... here taken as 4 Hz.
+    /// The rate `interval_us = 0` ("default rate") selects: PX4's default for the stream;
+    /// for streams off by default, 4 Hz (the rate MAVProxy asks stream groups for).
     fn requested_default(self, f: Flavour) -> Duration {
         self.default_interval(f)
             .unwrap_or(Duration::from_millis(250))
