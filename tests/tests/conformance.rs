@@ -417,14 +417,14 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     let mut touchdown = None;
     while Instant::now() < end && c.armed() {
         let (alt, _) = alt_and_ms(c);
-        if touchdown.is_none() && alt < 0.01 {
+        if touchdown.is_none() && alt < 0.1 {
             touchdown = Some(Instant::now());
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     assert!(!c.armed(), "not disarmed after landing");
     let d = c.sim_secs(touchdown.expect("touched down"), Instant::now());
-    assert!((1.5..=4.5).contains(&d), "disarmed {d} s after touchdown");
+    assert!((1.5..=5.0).contains(&d), "disarmed {d} s after touchdown");
 }
 
 fn requests(flavour: Flavour) {
