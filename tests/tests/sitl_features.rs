@@ -441,3 +441,44 @@ fn unsupported_and_nan_commands_are_refused() {
         assert_eq!(s.vehicles[0].vehicle.non_finite, 1);
     }
 }
+
+#[test]
+fn sends_to_its_remote_until_a_client_talks_then_answers_the_client() {
+    if skip() {
+        return;
+    }
+    let rt = runtime();
+    let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sink.set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 1);
+    cfg.remote = Some(sitl_sim::driver::RemotePlan {
+        host: "127.0.0.1".parse().unwrap(),
+        base: sink.local_addr().unwrap().port(),
+        stride: 10,
+        cap: None,
+    });
+    cfg.time = TimeMode::RealTime { speedup: 4.0 };
+    let sim = rt.block_on(Sim::spawn(cfg)).unwrap();
+    let mut buf = [0u8; 512];
+    let (n, from) = sink.recv_from(&mut buf).expect("heartbeat at the remote");
+    assert_eq!(from, sim.ports().vehicles[0].local);
+    assert_eq!(buf[0], 0xFD, "MAVLink 2");
+    assert_eq!(buf[7], 0, "a HEARTBEAT ({n} bytes)");
+    let c = client_for(&sim, 0, Flavour::ArduPilot, 4.0);
+    let m = c.mark();
+    assert!(
+        c.wait_for(m, 2.0, |msg| matches!(msg, MavMessage::HEARTBEAT(_)))
+            .is_some()
+    );
+    // The remote hears nothing more once the client has talked.
+    std::thread::sleep(Duration::from_millis(100));
+    while sink.recv_from(&mut buf).is_ok() {}
+    sink.set_read_timeout(Some(Duration::from_millis(700)))
+        .unwrap();
+    assert!(
+        sink.recv_from(&mut buf).is_err(),
+        "still sending to the remote"
+    );
+    stop(&rt, sim);
+}
