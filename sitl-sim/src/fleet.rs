@@ -247,6 +247,7 @@ impl Fleet {
                 m.dead = true;
                 m.inbound.clear();
                 m.outbound.clear();
+                m.v.power_off(self.now);
                 tracing::warn!(
                     vehicle = i,
                     t = self.now.as_secs_f64(),
@@ -366,7 +367,8 @@ impl Fleet {
         self.apply_deaths();
         while self.next_check <= self.now {
             let t = self.next_check;
-            for m in self.members.iter_mut().filter(|m| !m.dead) {
+            // Dead vehicles keep their physics: they fall, and can still be hit.
+            for m in self.members.iter_mut() {
                 m.v.advance_physics(t);
             }
             self.check_collisions(t);
@@ -711,5 +713,6 @@ mod tests {
         assert_eq!(from[0], 0);
         assert!(from[1] > 50);
         assert!(f.is_dead(0));
+        assert!(!f.vehicle(0).snapshot().armed);
     }
 }

@@ -431,6 +431,18 @@ impl Vehicle {
         self.stats
     }
 
+    /// The vehicle loses power at `now`: motors off, it falls and stays where it lands.
+    pub fn power_off(&mut self, now: Duration) {
+        self.integrate_to(now);
+        self.armed = false;
+        self.control = if self.on_ground {
+            Control::Ground
+        } else {
+            Control::Fall
+        };
+        self.guided_vel_at = None;
+    }
+
     /// Books a command the decoder could not read (an unknown command id) that the fleet
     /// answered UNSUPPORTED on the vehicle's behalf.
     pub fn count_unsupported_command(&mut self) {

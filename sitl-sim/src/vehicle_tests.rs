@@ -863,3 +863,14 @@ fn command_int_is_handled_like_command_long() {
             && a.result == MavResult::MAV_RESULT_ACCEPTED)));
     assert_eq!(r.v.snapshot().mode, Mode::Offboard);
 }
+
+#[test]
+fn power_off_in_flight_falls_to_the_ground() {
+    let mut r = Rig::new(Flavour::ArduPilot);
+    r.airborne(5.0);
+    let t = r.t;
+    r.v.power_off(t);
+    r.run_for(3.0);
+    let sn = r.v.snapshot();
+    assert!(sn.on_ground && !sn.armed, "{sn:?}");
+}
