@@ -13,8 +13,8 @@ use std::time::Duration;
 
 /// How often the fleet looks for collisions (sim time).
 pub const COLLISION_PERIOD: Duration = Duration::from_millis(10);
-/// Lock-step: consecutive unanswered telemetry samples after which a vehicle that only
-/// opted in by echoing (not in OFFBOARD/GUIDED) stops holding the clock.
+/// Lock-step: consecutive unanswered telemetry samples after which a vehicle's client counts
+/// as silent and the vehicle stops holding the clock, until the client echoes again.
 const OPT_OUT_AFTER_TIMEOUTS: u32 = 3;
 
 /// Where a datagram came in.
@@ -91,6 +91,8 @@ struct LockState {
     last_echo_ms: Option<u32>,
     /// The client echoes: it takes part in lock-step even outside OFFBOARD/GUIDED.
     opted_in: bool,
+    /// The client left several samples unanswered in a row; not waited for until it echoes.
+    silent: bool,
     consecutive_timeouts: u32,
     timeouts: u64,
 }
@@ -168,6 +170,7 @@ impl Fleet {
                     last_telemetry_ms: None,
                     last_echo_ms: None,
                     opted_in: false,
+                    silent: false,
                     consecutive_timeouts: 0,
                     timeouts: 0,
                 },
@@ -305,6 +308,7 @@ impl Fleet {
                             .map_or(sp.time_boot_ms, |e| e.max(sp.time_boot_ms)),
                     );
                     m.lock.opted_in = true;
+                    m.lock.silent = false;
                     m.lock.consecutive_timeouts = 0;
                 }
                 hit[i.min(255)] = true;
@@ -434,7 +438,10 @@ impl Fleet {
     }
 
     fn gated(m: &Member) -> bool {
-        !m.dead && (m.v.under_offboard_control() || m.lock.opted_in)
+        !m.dead
+            && !m.lock.silent
+            && !m.v.lockstep_exempt()
+            && (m.v.under_offboard_control() || m.lock.opted_in)
     }
 
     fn waiting(m: &Member) -> bool {
@@ -460,8 +467,8 @@ impl Fleet {
                 m.lock.consecutive_timeouts += 1;
                 m.lock.last_echo_ms = m.lock.last_telemetry_ms;
                 tracing::debug!(vehicle = i, "lock-step: no answer to telemetry in time");
-                if m.lock.consecutive_timeouts >= OPT_OUT_AFTER_TIMEOUTS && m.lock.opted_in {
-                    m.lock.opted_in = false;
+                if m.lock.consecutive_timeouts >= OPT_OUT_AFTER_TIMEOUTS {
+                    m.lock.silent = true;
                     tracing::info!(
                         vehicle = i,
                         "lock-step: client silent, no longer waiting for it"

@@ -481,6 +481,13 @@ impl Vehicle {
             }
     }
 
+    /// Whether the lock-step clock must not wait for this vehicle's client whatever it opted
+    /// into: during ArduPilot's own takeoff climb a set-point would cancel the takeoff, so a
+    /// client has nothing to answer with.
+    pub fn lockstep_exempt(&self) -> bool {
+        self.cfg.flavour == Flavour::ArduPilot && matches!(self.control, Control::Takeoff { .. })
+    }
+
     /// The current stream interval of `s`, `None` when off.
     pub fn stream_interval(&self, s: Stream) -> Option<Duration> {
         self.streams[s as usize].0

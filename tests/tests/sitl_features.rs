@@ -482,3 +482,54 @@ fn sends_to_its_remote_until_a_client_talks_then_answers_the_client() {
     );
     stop(&rt, sim);
 }
+
+#[test]
+fn lockstep_does_not_crawl_for_a_dead_guided_client() {
+    if skip() {
+        return;
+    }
+    let rt = runtime();
+    let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 1);
+    cfg.boot_delay = Some(Duration::from_millis(500));
+    cfg.time = TimeMode::Lockstep {
+        timeout: Duration::from_millis(100),
+        pace: None,
+    };
+    let sim = rt.block_on(Sim::spawn(cfg)).unwrap();
+    let c = client_for(&sim, 0, Flavour::ArduPilot, 1.0);
+    assert!(c.wait_ready(20.0));
+    assert_eq!(
+        c.set_interval(ids::LOCAL_POSITION_NED, 30.0),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(
+        c.set_mode(Mode::Offboard),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 2.0]),
+        Some(MavResult::MAV_RESULT_ACCEPTED)
+    );
+    // The takeoff climb is not waited for; once hovering in GUIDED the vehicle is, and its
+    // client never answers.
+    std::thread::sleep(Duration::from_millis(1500));
+    let t1 = rt.block_on(sim.sim_time()).unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    let t2 = rt.block_on(sim.sim_time()).unwrap();
+    assert!(
+        t2 > t1 + Duration::from_secs(5),
+        "clock crawls: {t1:?} -> {t2:?}"
+    );
+    assert_eq!(c.mode(), Some(Mode::Offboard));
+    assert!(
+        c.last_position().is_some_and(|l| l.z < -1.5),
+        "never climbed"
+    );
+    let s = stop(&rt, sim);
+    assert_eq!(
+        s.lockstep_timeouts, 3,
+        "waited {} times",
+        s.lockstep_timeouts
+    );
+}
