@@ -21,6 +21,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Fly the formation over MAVLink: against the vehicles the scenario lists, or with
+    /// --sitl against the bundled simulated autopilots on loopback.
+    Fly(Box<FlyArgs>),
     /// Run a scenario in the offline simulator (eq. 1 at dt) and write a run directory.
     Simulate {
         /// Scenario file (TOML).
@@ -65,6 +68,51 @@ enum Command {
         #[arg(long)]
         jobs: Option<usize>,
     },
+}
+
+#[derive(clap::Args)]
+struct FlyArgs {
+    /// Scenario file (TOML).
+    scenario: PathBuf,
+    /// Output directory: trajectory.csv, metrics.csv, summary.json, flight.tlog, timing.json.
+    #[arg(long, default_value = "out/fly")]
+    out: PathBuf,
+    /// Start the bundled SITL in-process with the scenario's vehicles (real UDP on loopback).
+    #[arg(long)]
+    sitl: bool,
+    /// Autopilot the bundled SITL imitates: px4 or ardupilot.
+    #[arg(long, default_value = "px4")]
+    sitl_flavour: proto::autopilot::Flavour,
+    /// Deterministic lock-step with the bundled SITL (it waits for each set-point).
+    #[arg(long, requires = "sitl")]
+    lockstep: bool,
+    /// Sim seconds per wall second for the bundled SITL.
+    #[arg(long, default_value_t = 1.0, requires = "sitl")]
+    speedup: f64,
+    /// Bundled SITL: ideal single-integrator vehicles (the paper's model).
+    #[arg(long, requires = "sitl")]
+    ideal: bool,
+    /// Bundled SITL: probability that a datagram is lost.
+    #[arg(long, default_value_t = 0.0, requires = "sitl")]
+    loss: f64,
+    /// Bundled SITL: added uniform jitter on every datagram (ms).
+    #[arg(long, default_value_t = 0.0, requires = "sitl")]
+    jitter_ms: f64,
+    /// Bundled SITL: kill vehicle INDEX at sim time SECONDS (INDEX@SECONDS; repeatable).
+    #[arg(long, value_name = "INDEX@SECONDS", requires = "sitl")]
+    kill: Vec<String>,
+    /// Treat every vehicle as this autopilot instead of detecting it from HEARTBEAT.
+    #[arg(long)]
+    flavour: Option<proto::autopilot::Flavour>,
+    /// Land every vehicle once the leader reached the goal.
+    #[arg(long)]
+    land: bool,
+    /// Seed of the start positions (overrides the file's run.seed).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Do not draw the figures and index.html into the output directory.
+    #[arg(long)]
+    no_plots: bool,
 }
 
 /// Exit codes: 0 the goal was reached, 1 it was not, 2 bad input or an error.
@@ -115,6 +163,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ExitCode::from(EXIT_NOT_REACHED)
             })
         }
+        Command::Fly(args) => fly(*args),
         Command::Report { run_dir } => {
             report(&run_dir)?;
             Ok(ExitCode::SUCCESS)
@@ -167,4 +216,76 @@ fn report(run_dir: &std::path::Path) -> Result<()> {
         seconds = t0.elapsed().as_secs_f64(), "report written"
     );
     Ok(())
+}
+
+fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
+    let (i, t) = s
+        .split_once('@')
+        .with_context(|| format!("--kill {s}: expected INDEX@SECONDS"))?;
+    let i: usize = i
+        .parse()
+        .with_context(|| format!("--kill {s}: bad vehicle index"))?;
+    let t: f64 = t.parse().with_context(|| format!("--kill {s}: bad time"))?;
+    anyhow::ensure!(
+        t.is_finite() && t >= 0.0,
+        "--kill {s}: the time must be >= 0"
+    );
+    Ok((i, std::time::Duration::from_secs_f64(t)))
+}
+
+/// `companion fly`: exit 0 when the leader reached the goal, 1 when the flight ended
+/// otherwise, 2 when start-up failed, 130 when interrupted.
+fn fly(a: FlyArgs) -> Result<ExitCode> {
+    use companion::fly::mission::Outcome;
+    let sc = Scenario::load(&a.scenario)?;
+    let seed = a.seed.unwrap_or(sc.run.seed);
+    let sitl = if a.sitl {
+        let mut o = companion::fly::SitlOptions::new(a.sitl_flavour);
+        o.lockstep = a.lockstep;
+        o.speedup = a.speedup;
+        o.ideal = a.ideal;
+        o.faults.loss = a.loss;
+        o.faults.jitter = std::time::Duration::from_secs_f64(a.jitter_ms.max(0.0) / 1e3);
+        o.kill = a
+            .kill
+            .iter()
+            .map(|k| parse_kill(k))
+            .collect::<Result<_>>()?;
+        Some(o)
+    } else {
+        None
+    };
+    let opts = companion::fly::FlyOptions {
+        scenario: sc,
+        seed,
+        out: a.out.clone(),
+        land: a.land,
+        flavour: a.flavour,
+        sitl,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let r = rt.block_on(companion::fly::fly(opts))?;
+    if let Some(s) = &r.sitl {
+        tracing::info!(collisions = s.collisions.len(), "bundled SITL finished");
+    }
+    println!("{}", serde_json::to_string_pretty(&r.summary)?);
+    if !a.no_plots {
+        report(&a.out).context("the flight finished but its report failed")?;
+    }
+    Ok(match r.outcome {
+        Outcome::Reached => ExitCode::SUCCESS,
+        Outcome::Interrupted => ExitCode::from(130),
+        Outcome::Failed(why) if r.summary.steps == 0 => {
+            eprintln!("error: {why}");
+            ExitCode::from(EXIT_ERROR)
+        }
+        Outcome::Failed(why) | Outcome::VehicleLost(why) => {
+            eprintln!("flight ended early: {why}");
+            ExitCode::from(EXIT_NOT_REACHED)
+        }
+    })
 }

@@ -80,6 +80,18 @@ pub struct Summary {
     pub wall_time_s: f64,
 }
 
+/// How a run ended: what its summary needs besides the samples.
+#[derive(Clone, Copy, Debug)]
+pub struct RunEnd<'a> {
+    pub scenario: &'a str,
+    pub seed: u64,
+    pub n: usize,
+    pub reached_goal: bool,
+    pub steps: u64,
+    pub dt: f64,
+    pub wall_time_s: f64,
+}
+
 /// Folds samples into the summary as they arrive, so a flight needs no second pass.
 #[derive(Clone, Debug)]
 pub struct MetricsAccumulator {
@@ -163,25 +175,16 @@ impl MetricsAccumulator {
         self.samples
     }
 
-    pub fn finish(
-        &self,
-        scenario: &str,
-        seed: u64,
-        n: usize,
-        reached_goal: bool,
-        steps: u64,
-        dt: f64,
-        wall_time_s: f64,
-    ) -> Summary {
+    pub fn finish(&self, end: &RunEnd) -> Summary {
         let k = self.samples.max(1) as f64;
         let mean_consecutive_distance = self.consecutive_sum / k;
         Summary {
-            scenario: scenario.to_owned(),
-            seed,
-            n,
-            reached_goal,
-            steps,
-            sim_time_s: steps as f64 * dt,
+            scenario: end.scenario.to_owned(),
+            seed: end.seed,
+            n: end.n,
+            reached_goal: end.reached_goal,
+            steps: end.steps,
+            sim_time_s: end.steps as f64 * end.dt,
             formation_error_mean: self.formation_error_sum / k,
             // The published statistic: 0.5 * (sum_k m_k / 4 - d) / K, with its hard-coded 4.
             table_error: 0.5 * (self.consecutive_sum / 4.0 - self.d) / k,
@@ -193,7 +196,7 @@ impl MetricsAccumulator {
             order_mean: self.order_sum / k,
             collisions: self.collisions,
             reconfiguration_active_max: self.reconfiguration_max,
-            wall_time_s,
+            wall_time_s: end.wall_time_s,
         }
     }
 }
@@ -248,7 +251,15 @@ mod tests {
         feed(1.3, &close);
         feed(1.4, &inside); // enters the obstacle
         feed(1.5, &inside);
-        let s = acc.finish("t", 0, 2, true, 6, 0.1, 0.0);
+        let s = acc.finish(&RunEnd {
+            scenario: "t",
+            seed: 0,
+            n: 2,
+            reached_goal: true,
+            steps: 6,
+            dt: 0.1,
+            wall_time_s: 0.0,
+        });
         assert_eq!(s.collisions, 2);
         assert!((s.min_pair_distance - 0.1).abs() < 1e-12);
         assert!((s.min_pair_distance_after_start - 0.1).abs() < 1e-12);
@@ -267,7 +278,15 @@ mod tests {
             let m = StepMetrics::compute(&states, v2(5.0, 0.0), &params, 0);
             acc.add(k as f64 * 0.02, &states, &m, &World::default());
         }
-        let s = acc.finish("t", 0, 2, true, 999, 0.02, 0.0);
+        let s = acc.finish(&RunEnd {
+            scenario: "t",
+            seed: 0,
+            n: 2,
+            reached_goal: true,
+            steps: 999,
+            dt: 0.02,
+            wall_time_s: 0.0,
+        });
         // 0.5 * (1000 * 0.96 / 4 - 1) / 1000 = 0.12 - 0.0005
         assert!((s.table_error - 0.1195).abs() < 1e-12, "{}", s.table_error);
         assert!((s.mean_consecutive_distance - 0.96).abs() < 1e-12);

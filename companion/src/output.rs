@@ -1,7 +1,7 @@
 //! Run directories: trajectory.csv, metrics.csv and summary.json, written as the run goes so
 //! a run that stops early still leaves everything it saw.
 
-use crate::metrics::{MetricsAccumulator, StepMetrics, Summary};
+use crate::metrics::{MetricsAccumulator, RunEnd, StepMetrics, Summary};
 use anyhow::{Context, Result};
 use proto::controller::{Command, UavState};
 use proto::{Params, Vec2, World};
@@ -103,22 +103,10 @@ impl RunWriter {
     }
 
     /// Flushes the CSVs and writes summary.json.
-    #[allow(clippy::too_many_arguments)]
-    pub fn finish(
-        mut self,
-        scenario: &str,
-        seed: u64,
-        n: usize,
-        reached_goal: bool,
-        steps: u64,
-        dt: f64,
-        wall_time_s: f64,
-    ) -> Result<Summary> {
+    pub fn finish(mut self, end: &RunEnd) -> Result<Summary> {
         self.trajectory.flush()?;
         self.metrics.flush()?;
-        let summary = self
-            .acc
-            .finish(scenario, seed, n, reached_goal, steps, dt, wall_time_s);
+        let summary = self.acc.finish(end);
         let path = self.dir.join(SUMMARY_JSON);
         let json = serde_json::to_string_pretty(&summary)?;
         std::fs::write(&path, json + "\n")

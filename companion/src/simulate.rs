@@ -1,6 +1,6 @@
 //! `companion simulate`: one offline run written to a run directory.
 
-use crate::metrics::Summary;
+use crate::metrics::{RunEnd, Summary};
 use crate::output::RunWriter;
 use crate::sim::Simulation;
 use anyhow::{Context, Result};
@@ -41,15 +41,15 @@ pub fn simulate_to_dir(
     if let Some(e) = failure {
         return Err(e);
     }
-    writer.finish(
-        &scenario.name,
+    writer.finish(&RunEnd {
+        scenario: &scenario.name,
         seed,
-        scenario.n,
-        outcome.reached_goal,
-        outcome.steps,
-        scenario.run.dt,
-        clock() - started,
-    )
+        n: scenario.n,
+        reached_goal: outcome.reached_goal,
+        steps: outcome.steps,
+        dt: scenario.run.dt,
+        wall_time_s: clock() - started,
+    })
 }
 
 /// Leaves the scenario beside the run's data, so `report` can draw the map, r_a and d from

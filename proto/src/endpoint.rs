@@ -24,7 +24,9 @@ pub enum EndpointError {
 impl FromStr for Endpoint {
     type Err = EndpointError;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let (kind, rest) = s.split_once(':').ok_or_else(|| EndpointError::Syntax(s.to_owned()))?;
+        let (kind, rest) = s
+            .split_once(':')
+            .ok_or_else(|| EndpointError::Syntax(s.to_owned()))?;
         if !rest.contains(':') {
             return Err(EndpointError::Syntax(s.to_owned()));
         }
@@ -64,8 +66,17 @@ mod tests {
             "udpout:127.0.0.1:14550".parse::<Endpoint>(),
             Ok(Endpoint::UdpOut("127.0.0.1:14550".parse().unwrap()))
         );
-        assert!(matches!("tcp:1.2.3.4:5".parse::<Endpoint>(), Err(EndpointError::Syntax(_))));
-        assert!(matches!("udpin:14540".parse::<Endpoint>(), Err(EndpointError::Syntax(_))));
-        assert!(matches!("udpin:1.2.3.4:notaport".parse::<Endpoint>(), Err(EndpointError::Address(_))));
+        assert!(matches!(
+            "tcp:1.2.3.4:5".parse::<Endpoint>(),
+            Err(EndpointError::Syntax(_))
+        ));
+        assert!(matches!(
+            "udpin:14540".parse::<Endpoint>(),
+            Err(EndpointError::Syntax(_))
+        ));
+        assert!(matches!(
+            "udpin:1.2.3.4:notaport".parse::<Endpoint>(),
+            Err(EndpointError::Address(_))
+        ));
     }
 }

@@ -191,7 +191,7 @@ mod tests {
             .map(|k| {
                 v2(
                     (k as f64 * 1.618).fract() * 40.0,
-                    (k as f64 * 2.718).fract() * 40.0,
+                    (k as f64 * 2.9).fract() * 40.0,
                 )
             })
             .collect();

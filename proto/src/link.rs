@@ -106,8 +106,16 @@ impl VehicleLink {
     }
 
     /// Takes in a message from this vehicle's autopilot (the caller routes by system id).
-    pub fn handle(&mut self, now: Duration, header: &MavHeader, msg: &MavMessage, events: &mut Vec<LinkEvent>) {
-        if header.system_id != u32::from(self.system_id) || header.component_id != AUTOPILOT_COMPONENT {
+    pub fn handle(
+        &mut self,
+        now: Duration,
+        header: &MavHeader,
+        msg: &MavMessage,
+        events: &mut Vec<LinkEvent>,
+    ) {
+        if header.system_id != u32::from(self.system_id)
+            || header.component_id != AUTOPILOT_COMPONENT
+        {
             return;
         }
         self.stats.frames += 1;
@@ -127,13 +135,18 @@ impl VehicleLink {
                     events.push(LinkEvent::FirstHeartbeat(f));
                 }
                 self.last_heartbeat = Some(now);
-                let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                let armed = hb
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 if armed != self.armed {
                     self.armed = armed;
                     events.push(LinkEvent::ArmedChanged(armed));
                 }
                 let mode = self.flavour.and_then(|f| Mode::decode(f, hb.custom_mode));
-                if hb.custom_mode != self.custom_mode || mode != self.mode || self.stats.heartbeats == 1 {
+                if hb.custom_mode != self.custom_mode
+                    || mode != self.mode
+                    || self.stats.heartbeats == 1
+                {
                     self.custom_mode = hb.custom_mode;
                     if mode != self.mode {
                         self.mode = mode;
@@ -173,11 +186,19 @@ impl VehicleLink {
                         return;
                     }
                     self.in_flight = None;
-                    events.push(LinkEvent::CommandDone(ack.command, CommandOutcome::Answered(ack.result)));
+                    events.push(LinkEvent::CommandDone(
+                        ack.command,
+                        CommandOutcome::Answered(ack.result),
+                    ));
                 }
             }
             MavMessage::STATUSTEXT(t) => {
-                let text = t.text.to_str().unwrap_or("").trim_end_matches('\0').to_owned();
+                let text = t
+                    .text
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_owned();
                 if self.texts.len() == TEXTS_KEPT {
                     self.texts.pop_front();
                 }
@@ -190,12 +211,15 @@ impl VehicleLink {
 
     /// Whether a heartbeat arrived within `timeout`.
     pub fn alive(&self, now: Duration, timeout: Duration) -> bool {
-        self.last_heartbeat.is_some_and(|t| now.saturating_sub(t) <= timeout)
+        self.last_heartbeat
+            .is_some_and(|t| now.saturating_sub(t) <= timeout)
     }
 
     /// The latest telemetry if it is no older than `max_age`.
     pub fn fresh_telemetry(&self, now: Duration, max_age: Duration) -> Option<&Telemetry> {
-        self.telemetry.as_ref().filter(|t| now.saturating_sub(t.received) <= max_age)
+        self.telemetry
+            .as_ref()
+            .filter(|t| now.saturating_sub(t.received) <= max_age)
     }
 
     pub fn command_pending(&self) -> bool {
@@ -203,7 +227,12 @@ impl VehicleLink {
     }
 
     /// Starts a COMMAND_LONG (replacing any command in flight) and returns its first transmission.
-    pub fn start_command(&mut self, now: Duration, command: MavCmd, params: [f32; 7]) -> MavMessage {
+    pub fn start_command(
+        &mut self,
+        now: Duration,
+        command: MavCmd,
+        params: [f32; 7],
+    ) -> MavMessage {
         self.in_flight = Some(InFlight {
             command,
             params,
@@ -230,7 +259,11 @@ impl VehicleLink {
     }
 
     /// Resends the command in flight when its answer is overdue, or gives up on it.
-    pub fn poll_command(&mut self, now: Duration, events: &mut Vec<LinkEvent>) -> Option<MavMessage> {
+    pub fn poll_command(
+        &mut self,
+        now: Duration,
+        events: &mut Vec<LinkEvent>,
+    ) -> Option<MavMessage> {
         let f = self.in_flight.as_mut()?;
         if now < f.last_sent + COMMAND_RETRY {
             return None;
@@ -284,7 +317,8 @@ mod tests {
             mavtype: MavType::MAV_TYPE_QUADROTOR,
             autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
             base_mode: if armed {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+                    | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             } else {
                 MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             },
@@ -302,13 +336,26 @@ mod tests {
         assert_eq!(l.mode, Some(Mode::Offboard));
         assert!(ev.contains(&LinkEvent::FirstHeartbeat(Flavour::Px4)));
         ev.clear();
-        l.handle(Duration::from_secs(1), &hdr(1), &heartbeat(6 << 16, true), &mut ev);
+        l.handle(
+            Duration::from_secs(1),
+            &hdr(1),
+            &heartbeat(6 << 16, true),
+            &mut ev,
+        );
         assert_eq!(ev, vec![LinkEvent::ArmedChanged(true)]);
         assert!(l.alive(Duration::from_secs(3), Duration::from_secs(3)));
         assert!(!l.alive(Duration::from_millis(4001), Duration::from_secs(3)));
         // Another system's heartbeat is not ours.
-        let other = MavHeader { system_id: 4, ..hdr(2) };
-        l.handle(Duration::from_secs(2), &other, &heartbeat(0, false), &mut ev);
+        let other = MavHeader {
+            system_id: 4,
+            ..hdr(2)
+        };
+        l.handle(
+            Duration::from_secs(2),
+            &other,
+            &heartbeat(0, false),
+            &mut ev,
+        );
         assert_eq!(l.mode, Some(Mode::Offboard));
     }
 
@@ -329,8 +376,14 @@ mod tests {
         assert_eq!(l.stats.seq_gaps, 2 + 4);
         assert_eq!(l.stats.reordered, 1);
         assert_eq!(l.telemetry.unwrap().time_boot_ms, 120);
-        assert!(l.fresh_telemetry(Duration::from_millis(100), Duration::from_millis(100)).is_some());
-        assert!(l.fresh_telemetry(Duration::from_millis(200), Duration::from_millis(100)).is_none());
+        assert!(
+            l.fresh_telemetry(Duration::from_millis(100), Duration::from_millis(100))
+                .is_some()
+        );
+        assert!(
+            l.fresh_telemetry(Duration::from_millis(200), Duration::from_millis(100))
+                .is_none()
+        );
     }
 
     #[test]
@@ -338,8 +391,14 @@ mod tests {
         let mut l = VehicleLink::new(3, Some(Flavour::Px4));
         let mut ev = Vec::new();
         let ms = Duration::from_millis;
-        let first = l.start_command(ms(0), MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        assert!(matches!(first, MavMessage::COMMAND_LONG(ref c) if c.target_system == 3 && c.confirmation == 0));
+        let first = l.start_command(
+            ms(0),
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert!(
+            matches!(first, MavMessage::COMMAND_LONG(ref c) if c.target_system == 3 && c.confirmation == 0)
+        );
         assert!(l.poll_command(ms(100), &mut ev).is_none());
         let again = l.poll_command(ms(500), &mut ev).unwrap();
         assert!(matches!(again, MavMessage::COMMAND_LONG(ref c) if c.confirmation == 1));
@@ -363,6 +422,12 @@ mod tests {
             t += 500;
             l.poll_command(ms(t), &mut ev);
         }
-        assert_eq!(ev, vec![LinkEvent::CommandDone(MavCmd::MAV_CMD_NAV_LAND, CommandOutcome::Unanswered)]);
+        assert_eq!(
+            ev,
+            vec![LinkEvent::CommandDone(
+                MavCmd::MAV_CMD_NAV_LAND,
+                CommandOutcome::Unanswered
+            )]
+        );
     }
 }

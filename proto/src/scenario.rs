@@ -75,6 +75,8 @@ pub struct MissionSection {
     pub climb_timeout_s: f64,
     /// PX4: set-points stream this long before OFFBOARD is asked for (s).
     pub prestream_s: f64,
+    /// Altitude hold at formation height for this long before the formation starts (s).
+    pub settle_s: f64,
     /// Time allowed for the hold-mode switch and the landing at the end (s).
     pub end_timeout_s: f64,
 }
@@ -94,6 +96,7 @@ impl Default for MissionSection {
             arm_timeout_s: 30.0,
             climb_timeout_s: 60.0,
             prestream_s: 1.0,
+            settle_s: 1.0,
             end_timeout_s: 60.0,
         }
     }
@@ -579,6 +582,7 @@ impl Validator<'_> {
             ("mission.arm_timeout_s", m.arm_timeout_s),
             ("mission.climb_timeout_s", m.climb_timeout_s),
             ("mission.prestream_s", m.prestream_s),
+            ("mission.settle_s", m.settle_s),
             ("mission.end_timeout_s", m.end_timeout_s),
         ] {
             self.positive(name, v)?;
@@ -586,7 +590,11 @@ impl Validator<'_> {
         if !file.vehicles.is_empty() && file.vehicles.len() != f.n {
             return Err(self.err(
                 "vehicles",
-                format!("must list one vehicle per UAV: formation.n = {} but {} listed", f.n, file.vehicles.len()),
+                format!(
+                    "must list one vehicle per UAV: formation.n = {} but {} listed",
+                    f.n,
+                    file.vehicles.len()
+                ),
             ));
         }
         let mut ids = std::collections::BTreeMap::new();
@@ -595,7 +603,10 @@ impl Validator<'_> {
             if v.system_id == 0 || v.system_id == 255 {
                 return Err(self.err(
                     format!("{field}.system_id"),
-                    format!("must be in 1..=254 (0 is broadcast, 255 is the companion); got {}", v.system_id),
+                    format!(
+                        "must be in 1..=254 (0 is broadcast, 255 is the companion); got {}",
+                        v.system_id
+                    ),
                 ));
             }
             if let Some(prev) = ids.insert(v.system_id, k) {
@@ -716,17 +727,34 @@ width = 0.7
 
     #[test]
     fn vehicles_are_validated() {
-        let v = |id: u8, url: &str| format!("[[vehicles]]\nsystem_id = {id}\nurl = \"{url}\"\norigin = [0.0, 0.0]\n");
+        let v = |id: u8, url: &str| {
+            format!("[[vehicles]]\nsystem_id = {id}\nurl = \"{url}\"\norigin = [0.0, 0.0]\n")
+        };
         let three = |a: String, b: String, c: String| GOOD.replace("n = 5", "n = 3") + &a + &b + &c;
-        let ok = three(v(1, "udpin:0.0.0.0:14540"), v(2, "udpin:0.0.0.0:14540"), v(3, "udpout:127.0.0.1:14552"));
+        let ok = three(
+            v(1, "udpin:0.0.0.0:14540"),
+            v(2, "udpin:0.0.0.0:14540"),
+            v(3, "udpout:127.0.0.1:14552"),
+        );
         assert_eq!(parse(&ok).unwrap().file.vehicles.len(), 3);
-        let dup = three(v(1, "udpin:0.0.0.0:14540"), v(1, "udpin:0.0.0.0:14541"), v(3, "udpin:0.0.0.0:14542"));
+        let dup = three(
+            v(1, "udpin:0.0.0.0:14540"),
+            v(1, "udpin:0.0.0.0:14541"),
+            v(3, "udpin:0.0.0.0:14542"),
+        );
         assert_eq!(invalid_field(&dup), "vehicles[1].system_id");
-        let url = three(v(1, "tcp:1.2.3.4:5"), v(2, "udpin:0.0.0.0:14541"), v(3, "udpin:0.0.0.0:14542"));
+        let url = three(
+            v(1, "tcp:1.2.3.4:5"),
+            v(2, "udpin:0.0.0.0:14541"),
+            v(3, "udpin:0.0.0.0:14542"),
+        );
         assert_eq!(invalid_field(&url), "vehicles[0].url");
         let count = GOOD.to_owned() + &v(1, "udpin:0.0.0.0:14540");
         assert_eq!(invalid_field(&count), "vehicles");
-        assert_eq!(invalid_field(&format!("{GOOD}\n[mission]\naltitude = -1.0\n")), "mission.altitude");
+        assert_eq!(
+            invalid_field(&format!("{GOOD}\n[mission]\naltitude = -1.0\n")),
+            "mission.altitude"
+        );
     }
 
     #[test]

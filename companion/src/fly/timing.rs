@@ -1,0 +1,114 @@
+//! `timing.json`: per-vehicle message timing of a flight (telemetry rate and inter-arrival
+//! percentiles, sequence gaps, set-point send jitter, telemetry-to-set-point latency).
+
+use serde::Serialize;
+use std::time::Duration;
+
+/// p50, p99 and max of a sample, in milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+    pub count: usize,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles; all zero for an empty sample.
+    pub fn of(mut xs: Vec<f64>) -> Self {
+        if xs.is_empty() {
+            return Self::default();
+        }
+        xs.sort_by(f64::total_cmp);
+        let rank = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
+        Self {
+            p50: rank(0.50),
+            p99: rank(0.99),
+            max: xs[xs.len() - 1],
+            count: xs.len(),
+        }
+    }
+}
+
+fn intervals_ms(ts: &[Duration]) -> Vec<f64> {
+    ts.windows(2)
+        .map(|w| (w[1].saturating_sub(w[0])).as_secs_f64() * 1e3)
+        .collect()
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct VehicleTiming {
+    pub system_id: u8,
+    pub telemetry_samples: u64,
+    /// Samples per second of the flight clock, over the span they arrived in.
+    pub telemetry_rate_hz: f64,
+    pub telemetry_inter_arrival_ms: Percentiles,
+    pub sequence_gaps: u64,
+    pub reordered: u64,
+    pub setpoints_sent: usize,
+    pub setpoint_interval_ms: Percentiles,
+    /// |interval - dt| of consecutive set-points.
+    pub setpoint_jitter_ms: Percentiles,
+    /// Wall time from receiving the telemetry that completed a control step to its set-point
+    /// leaving the socket.
+    pub telemetry_to_setpoint_us: Percentiles,
+}
+
+impl VehicleTiming {
+    pub fn new(
+        system_id: u8,
+        arrivals: &[Duration],
+        sequence_gaps: u64,
+        reordered: u64,
+        setpoints: &[Duration],
+        dt: Duration,
+        latency_us: Vec<f64>,
+    ) -> Self {
+        let span = match (arrivals.first(), arrivals.last()) {
+            (Some(a), Some(b)) if b > a => (*b - *a).as_secs_f64(),
+            _ => 0.0,
+        };
+        let sp = intervals_ms(setpoints);
+        let dt_ms = dt.as_secs_f64() * 1e3;
+        Self {
+            system_id,
+            telemetry_samples: arrivals.len() as u64,
+            telemetry_rate_hz: if span > 0.0 {
+                (arrivals.len() - 1) as f64 / span
+            } else {
+                0.0
+            },
+            telemetry_inter_arrival_ms: Percentiles::of(intervals_ms(arrivals)),
+            sequence_gaps,
+            reordered,
+            setpoints_sent: setpoints.len(),
+            setpoint_jitter_ms: Percentiles::of(sp.iter().map(|x| (x - dt_ms).abs()).collect()),
+            setpoint_interval_ms: Percentiles::of(sp),
+            telemetry_to_setpoint_us: Percentiles::of(latency_us),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_by_hand() {
+        let p = Percentiles::of((1..=100).map(f64::from).collect());
+        assert_eq!((p.p50, p.p99, p.max, p.count), (50.0, 99.0, 100.0, 100));
+        assert_eq!(Percentiles::of(vec![]), Percentiles::default());
+    }
+
+    #[test]
+    fn timing_from_arrivals() {
+        let ms = Duration::from_millis;
+        let arrivals: Vec<Duration> = (0..=50).map(|k| ms(20 * k)).collect();
+        let sp = vec![ms(0), ms(20), ms(45)];
+        let t = VehicleTiming::new(1, &arrivals, 2, 0, &sp, ms(20), vec![100.0]);
+        assert!((t.telemetry_rate_hz - 50.0).abs() < 1e-9);
+        assert_eq!(t.telemetry_inter_arrival_ms.max, 20.0);
+        assert_eq!(t.setpoint_jitter_ms.max, 5.0);
+        assert_eq!(t.sequence_gaps, 2);
+    }
+}
