@@ -322,6 +322,9 @@ fn lockstep_inprocess(n: usize, sim_secs: u64) {
 fn main() {
     // `cargo bench` passes --bench; `cargo test --benches` passes nothing: run briefly then.
     let quick = !std::env::args().any(|a| a == "--bench");
+    if quick {
+        println!("quick smoke run (cargo test): not the benchmark figures; use cargo bench");
+    }
     let n = env_or("LOAD_VEHICLES", 100) as usize;
     let secs = env_or("LOAD_SECONDS", if quick { 1 } else { 20 });
     realtime(n, secs);
