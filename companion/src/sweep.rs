@@ -629,7 +629,7 @@ pub fn table_markdown(cfg: &SweepConfig, rows: &[Row], run_count: usize) -> Stri
     let _ = writeln!(
         m,
         "\n\"Average error\" is the published statistic 0.5 (Σ consecutive distances / 4 − d) / samples, \
-         reproduced as the authors' code printed it (about the average consecutive distance / 8 for 5 UAVs); \
+         reproduced as the authors' code printed it (about the average consecutive distance / 8); \
          \"Min distance\" includes the random start.\n"
     );
     let _ = writeln!(
