@@ -101,6 +101,10 @@ struct FlyArgs {
     /// Bundled SITL: kill vehicle INDEX at sim time SECONDS (INDEX@SECONDS; repeatable).
     #[arg(long, value_name = "INDEX@SECONDS", requires = "sitl")]
     kill: Vec<String>,
+    /// Bundled SITL: seconds from boot until the position estimate is ready (arming is
+    /// refused before); the autopilot's own default when absent.
+    #[arg(long, value_name = "SECONDS", requires = "sitl")]
+    sitl_boot_delay: Option<f64>,
     /// Treat every vehicle as this autopilot instead of detecting it from HEARTBEAT.
     #[arg(long)]
     flavour: Option<proto::autopilot::Flavour>,
@@ -251,6 +255,16 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
             .iter()
             .map(|k| parse_kill(k))
             .collect::<Result<_>>()?;
+        o.boot_delay = a
+            .sitl_boot_delay
+            .map(|s| {
+                anyhow::ensure!(
+                    s.is_finite() && s >= 0.0,
+                    "--sitl-boot-delay must be >= 0 (got {s})"
+                );
+                Ok(std::time::Duration::from_secs_f64(s))
+            })
+            .transpose()?;
         Some(o)
     } else {
         None

@@ -174,3 +174,144 @@ fn missing_file_is_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("/nonexistent/x.toml"));
 }
+
+fn write_scenario(dir: &Path, name: &str, extra: &str, n: Option<usize>) -> PathBuf {
+    let mut text = std::fs::read_to_string(repo("configs/narrow-passage.toml")).unwrap();
+    if let Some(n) = n {
+        text = text.replace("n = 5", &format!("n = {n}"));
+    }
+    let file = dir.join(format!("{name}.toml"));
+    std::fs::write(&file, format!("{text}\n{extra}")).unwrap();
+    file
+}
+
+#[test]
+fn fly_with_the_bundled_sitl_in_lockstep_exits_0() {
+    let out = tmp("fly");
+    let o = companion(&[
+        "fly",
+        &repo("configs/narrow-passage.toml"),
+        "--sitl",
+        "--lockstep",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    for f in [
+        "trajectory.csv",
+        "metrics.csv",
+        "summary.json",
+        "flight.tlog",
+        "timing.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    assert!(stderr(&o).contains("port map"), "the port map is printed");
+}
+
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+#[test]
+fn a_missing_vehicle_is_named_with_its_port() {
+    let dir = tmp("missing");
+    let (p1, p2) = (free_udp_port(), free_udp_port());
+    let vehicles = format!(
+        "[[vehicles]]\nsystem_id = 1\nurl = \"udpin:127.0.0.1:{p1}\"\norigin = [-20.0, 3.0]\n\
+         [[vehicles]]\nsystem_id = 2\nurl = \"udpin:127.0.0.1:{p2}\"\norigin = [-20.0, 4.0]\n"
+    );
+    let file = write_scenario(
+        &dir,
+        "missing",
+        &format!("[mission]\nconnect_timeout_s = 1.0\n\n{vehicles}"),
+        Some(2),
+    );
+    let o = companion(&[
+        "fly",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("run").to_str().unwrap(),
+        "--no-plots",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("system 1 at udpin:127.0.0.1:{p1} (no heartbeat)")),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("system 2 at udpin:127.0.0.1:{p2} (no heartbeat)")),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_port_in_use_is_a_clear_error() {
+    let dir = tmp("inuse");
+    let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port();
+    let vehicles = format!(
+        "[[vehicles]]\nsystem_id = 1\nurl = \"udpin:127.0.0.1:{port}\"\norigin = [-20.0, 3.0]\n\
+         [[vehicles]]\nsystem_id = 2\nurl = \"udpin:127.0.0.1:{port}\"\norigin = [-20.0, 4.0]\n"
+    );
+    let file = write_scenario(&dir, "inuse", &vehicles, Some(2));
+    let o = companion(&[
+        "fly",
+        file.to_str().unwrap(),
+        "--out",
+        dir.join("run").to_str().unwrap(),
+        "--no-plots",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("cannot bind udpin:127.0.0.1:{port}")),
+        "{err}"
+    );
+    drop(taken);
+}
+
+#[test]
+fn an_autopilot_that_never_gets_ready_is_a_clear_error() {
+    let dir = tmp("arm");
+    let file = write_scenario(
+        &dir,
+        "arm",
+        "[mission]\narm_timeout_s = 2.0\nconnect_timeout_s = 20.0\n",
+        None,
+    );
+    for flavour in ["px4", "ardupilot"] {
+        let o = companion(&[
+            "fly",
+            file.to_str().unwrap(),
+            "--sitl",
+            "--sitl-flavour",
+            flavour,
+            "--sitl-boot-delay",
+            "600",
+            "--speedup",
+            "10",
+            "--out",
+            dir.join(format!("run-{flavour}")).to_str().unwrap(),
+            "--no-plots",
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{flavour}: {err}");
+        if flavour == "px4" {
+            // PX4 streams positions at once and refuses arming until its estimator is ready.
+            assert!(
+                err.contains("not armed after 2 s") && err.contains("Arming denied"),
+                "{flavour}: {err}"
+            );
+        } else {
+            // ArduPilot sends no position before its EKF uses GPS, so start-up stops there.
+            assert!(err.contains("(no position)"), "{flavour}: {err}");
+        }
+    }
+}
