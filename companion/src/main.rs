@@ -297,6 +297,13 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
             eprintln!("error: {why}");
             ExitCode::from(EXIT_ERROR)
         }
+        Outcome::StepLimit => {
+            eprintln!(
+                "flight ended after run.max_steps = {} steps without reaching the goal",
+                r.summary.steps
+            );
+            ExitCode::from(EXIT_NOT_REACHED)
+        }
         Outcome::Failed(why) | Outcome::VehicleLost(why) => {
             eprintln!("flight ended early: {why}");
             ExitCode::from(EXIT_NOT_REACHED)

@@ -107,6 +107,8 @@ pub enum Outcome {
     VehicleLost(String),
     /// Start-up or a command failed.
     Failed(String),
+    /// `run.max_steps` control steps flown without reaching the goal.
+    StepLimit,
 }
 
 /// What the sequencer reports.
@@ -201,6 +203,7 @@ pub struct Mission {
     world: proto::World,
     goal: Vec2,
     goal_tolerance: f64,
+    max_steps: u64,
     vehicles: Vec<Vehicle>,
     phase: Phase,
     phase_since: Duration,
@@ -244,6 +247,7 @@ impl Mission {
             world: scenario.world.clone(),
             goal: scenario.goal,
             goal_tolerance: scenario.run.goal_tolerance,
+            max_steps: scenario.run.max_steps,
             vehicles,
             phase: Phase::Startup,
             phase_since: Duration::ZERO,
@@ -752,6 +756,14 @@ impl Mission {
                 self.vehicles[self.slots[leader]].spec.system_id, self.step
             ));
             self.finish(now, Outcome::Reached);
+            return;
+        }
+        if self.step >= self.max_steps {
+            self.log(format!(
+                "{} control steps without reaching the goal: stopping",
+                self.step
+            ));
+            self.finish(now, Outcome::StepLimit);
             return;
         }
         let mut commands = Vec::with_capacity(states.len());

@@ -1,0 +1,187 @@
+//! The companion under load: 100 vehicles at 50 Hz against the bundled SITL on loopback, in
+//! real time, with the SITL on its own thread so the companion's CPU can be measured alone;
+//! and the lock-stepped narrow-passage flight of 5 vehicles.
+//!
+//! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the flight).
+
+use companion::fly::{FlyOptions, SitlOptions, fly};
+use proto::Scenario;
+use proto::autopilot::Flavour;
+use proto::scenario::VehicleSection;
+use sitl_sim::{Sim, SimConfig, TimeMode};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// CPU time (user + system) of the calling thread.
+fn thread_cpu() -> Duration {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    let after = &stat[stat.rfind(')').unwrap() + 2..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    // Fields 14 and 15 of stat(5), counted from after the command name (field 3 is index 0).
+    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
+    Duration::from_secs_f64(ticks as f64 / 100.0)
+}
+
+fn percentile(mut xs: Vec<f64>, q: f64) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1]
+}
+
+fn load_100(root: &Path, seconds: f64) {
+    let n = 100;
+    let mut file = Scenario::load(&root.join("configs/narrow-passage.toml"))
+        .unwrap()
+        .file;
+    file.formation.n = n;
+    file.world.narrow_passage = None;
+    file.world.bounds = None;
+    file.start.center = [0.0, 0.0];
+    file.start.spread = 4.0;
+    file.goal.position = [10_000.0, 0.0];
+    file.run.max_steps = (seconds / file.run.dt) as u64;
+    let sc0 = Scenario::from_file(file.clone(), Path::new("load-100.toml")).unwrap();
+    let origins = sc0.start_positions(1).unwrap();
+
+    // The SITL on its own thread and runtime.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sitl = std::thread::spawn({
+        let origins = origins.clone();
+        move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            rt.block_on(async move {
+                let mut cfg = SimConfig::loopback(Flavour::Px4, n);
+                cfg.origins = origins;
+                cfg.time = TimeMode::RealTime { speedup: 1.0 };
+                cfg.boot_delay = Some(Duration::from_secs(2));
+                let h = Sim::spawn(cfg).await.unwrap();
+                let ports: Vec<String> = h
+                    .ports()
+                    .vehicles
+                    .iter()
+                    .map(|v| format!("udpout:{}", v.local))
+                    .collect();
+                tx.send(ports).unwrap();
+                let _ = stop_rx.await;
+                h.stop().await
+            })
+        }
+    });
+    let ports = rx.recv().unwrap();
+    file.vehicles = ports
+        .iter()
+        .enumerate()
+        .map(|(i, url)| VehicleSection {
+            system_id: (i + 1) as u8,
+            url: url.clone(),
+            origin: [origins[i].x, origins[i].y],
+            flavour: None,
+        })
+        .collect();
+    let sc = Scenario::from_file(file, Path::new("load-100.toml")).unwrap();
+    let out = std::env::temp_dir().join(format!("fly-load-{}", std::process::id()));
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let (cpu0, wall0) = (thread_cpu(), Instant::now());
+    let r = rt
+        .block_on(fly(FlyOptions {
+            scenario: sc,
+            seed: 1,
+            out: out.clone(),
+            land: false,
+            flavour: None,
+            sitl: None,
+        }))
+        .unwrap();
+    let (cpu, wall) = (thread_cpu() - cpu0, wall0.elapsed());
+    let _ = stop_tx.send(());
+    let sitl_summary = sitl.join().unwrap();
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    let vs = timing["vehicles"].as_array().unwrap();
+    let col =
+        |k: &str, q: &str| -> Vec<f64> { vs.iter().map(|v| v[k][q].as_f64().unwrap()).collect() };
+    let rate: Vec<f64> = vs
+        .iter()
+        .map(|v| v["telemetry_rate_hz"].as_f64().unwrap())
+        .collect();
+    println!(
+        "fly_load/100_vehicles_50Hz_realtime: {:?} ({} formation steps), outcome {:?}",
+        wall, r.summary.steps, r.outcome
+    );
+    println!(
+        "  companion CPU: {:.1} % of one core ({:.2} s CPU over {:.2} s wall, start-up included)",
+        100.0 * cpu.as_secs_f64() / wall.as_secs_f64(),
+        cpu.as_secs_f64(),
+        wall.as_secs_f64()
+    );
+    println!(
+        "  telemetry -> set-point latency: median of vehicles' p50 {:.0} us, median p99 {:.0} us, worst p99 {:.0} us, worst max {:.0} us",
+        percentile(col("telemetry_to_setpoint_us", "p50"), 0.5),
+        percentile(col("telemetry_to_setpoint_us", "p99"), 0.5),
+        percentile(col("telemetry_to_setpoint_us", "p99"), 1.0),
+        percentile(col("telemetry_to_setpoint_us", "max"), 1.0),
+    );
+    println!(
+        "  telemetry rate per vehicle: median {:.1} Hz, min {:.1} Hz; set-point jitter p99 (median over vehicles) {:.2} ms; SITL collisions {}",
+        percentile(rate.clone(), 0.5),
+        percentile(rate, 0.0),
+        percentile(col("setpoint_jitter_ms", "p99"), 0.5),
+        sitl_summary.collisions.len()
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+fn lockstep_narrow_passage(root: &Path) {
+    let sc = Scenario::load(&root.join("configs/narrow-passage.toml")).unwrap();
+    let mut walls = Vec::new();
+    for k in 0..5 {
+        let out = std::env::temp_dir().join(format!("fly-lockstep-{}-{k}", std::process::id()));
+        let mut o = SitlOptions::new(Flavour::Px4);
+        o.lockstep = true;
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+            .unwrap();
+        let t0 = Instant::now();
+        let r = rt
+            .block_on(fly(FlyOptions {
+                scenario: sc.clone(),
+                seed: 1,
+                out: out.clone(),
+                land: false,
+                flavour: None,
+                sitl: Some(o),
+            }))
+            .unwrap();
+        walls.push(t0.elapsed().as_secs_f64());
+        assert!(r.summary.reached_goal);
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    println!(
+        "fly_load/lockstep_narrow_passage_5_px4: median {:.3} s wall, min {:.3} s, max {:.3} s over 5 runs (start-up, 1.6k formation steps, outputs)",
+        percentile(walls.clone(), 0.5),
+        percentile(walls.clone(), 0.0),
+        percentile(walls, 1.0)
+    );
+}
+
+fn main() {
+    // `cargo bench` passes --bench; `cargo test --benches` passes nothing: then do nothing.
+    if !std::env::args().any(|a| a == "--bench") {
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let seconds: f64 = std::env::var("FLY_LOAD_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20.0);
+    lockstep_narrow_passage(&root);
+    load_100(&root, seconds);
+}
