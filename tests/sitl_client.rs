@@ -180,14 +180,7 @@ impl Client {
     }
 
     pub fn heartbeat(&self) {
-        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_GCS,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        }));
+        self.send(&proto::autopilot::gcs_heartbeat());
     }
 
     /// Sends a GCS heartbeat at 1 Hz (vehicle time) from a background thread until the

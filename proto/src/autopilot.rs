@@ -361,6 +361,23 @@ pub fn answers(setpoint_time_boot_ms: u32, telemetry_time_boot_ms: u32) -> bool 
     setpoint_time_boot_ms >= telemetry_time_boot_ms
 }
 
+/// A ground station's HEARTBEAT (type GCS, autopilot INVALID): what PX4 needs to hear before
+/// it counts a data link for its checks and forwards STATUSTEXT, and what ArduPilot accepts
+/// from SYSID_MYGCS.
+pub fn gcs_heartbeat() -> mavlink::dialects::ardupilotmega::MavMessage {
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, MavMessage, MavModeFlag, MavState, MavType,
+    };
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 /// The component id of an autopilot (`MAV_COMP_ID_AUTOPILOT1`).
 pub const AUTOPILOT_COMPONENT: u8 = 1;
 

@@ -66,14 +66,7 @@ impl Rig {
     }
 
     fn gcs_heartbeat(&mut self) {
-        self.send(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_GCS,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        }));
+        self.send(proto::autopilot::gcs_heartbeat());
     }
 
     fn cmd(&mut self, command: MavCmd, p: [f32; 7]) -> MavResult {

@@ -329,38 +329,30 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         .with_context(|| format!("cannot create {}", opts.out.display()))?;
     let mut writer = RunWriter::create(&opts.out, &sc.params, sc.goal, sc.run.start_window_s)?;
     crate::simulate::write_scenario_copy(sc, &opts.out)?;
-    let mut tlog = Tlog::create(&opts.out.join("flight.tlog"))?;
+    let mut outbox = Outbox {
+        links,
+        vehicle_link,
+        tlog: Tlog::create(&opts.out.join("flight.tlog"))?,
+        buf: Vec::with_capacity(512),
+        unroutable: 0,
+        setpoint_times: vec![Vec::new(); specs.len()],
+        latency_us: vec![Vec::new(); specs.len()],
+    };
 
     let mut mission = Mission::new(sc, specs.clone(), opts.land);
     mission.set_shared_clock(matches!(clock, Clock::Sim(_)));
     let mut stats = WireStats::default();
-    let mut setpoint_times: Vec<Vec<Duration>> = vec![Vec::new(); specs.len()];
-    let mut latency_us: Vec<Vec<f64>> = vec![Vec::new(); specs.len()];
-    let mut unroutable = 0u64;
     let mut closest = f64::INFINITY;
     let mut next_progress = Instant::now();
     let mut steps = 0u64;
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
     let mut interrupted = false;
-    let mut buf = Vec::with_capacity(512);
 
     let mut now = clock.now();
     let outcome = loop {
         mission.poll(now);
-        flush(
-            &mut mission,
-            &mut links,
-            &vehicle_link,
-            &mut tlog,
-            &mut buf,
-            &mut unroutable,
-            now,
-            &mut setpoint_times,
-            None,
-            &mut latency_us,
-        )
-        .await?;
+        outbox.flush(&mut mission, now, None).await?;
         let mut finished = None;
         while let Some(ev) = mission.poll_event() {
             match ev {
@@ -429,10 +421,10 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             };
             handled = true;
             now = now.max(d.t);
-            let link = &mut links[d.link];
+            let link = &mut outbox.links[d.link];
             let mut got: Vec<(MavHeader, MavMessage)> = Vec::new();
             wire::parse_frames(&d.bytes, &mut stats, |h, m, raw| {
-                let _ = tlog.record(unix_us(), raw);
+                let _ = outbox.tlog.record(unix_us(), raw);
                 got.push((h, m));
             });
             for (h, m) in got {
@@ -443,23 +435,11 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
                     .ok()
                     .and_then(|s| mission.vehicle_of(s))
                 {
-                    Some(i) if vehicle_link[i] == d.link => mission.handle(now, i, &h, &m),
+                    Some(i) if outbox.vehicle_link[i] == d.link => mission.handle(now, i, &h, &m),
                     _ => {}
                 }
             }
-            flush(
-                &mut mission,
-                &mut links,
-                &vehicle_link,
-                &mut tlog,
-                &mut buf,
-                &mut unroutable,
-                now,
-                &mut setpoint_times,
-                Some(d.at),
-                &mut latency_us,
-            )
-            .await?;
+            outbox.flush(&mut mission, now, Some(d.at)).await?;
         }
         if !handled {
             now = now.max(clock.now());
@@ -469,7 +449,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     for r in readers {
         r.abort();
     }
-    tlog.flush()?;
+    outbox.tlog.flush()?;
     let reached = outcome == Outcome::Reached;
     let summary = writer.finish(&RunEnd {
         scenario: &sc.name,
@@ -489,9 +469,9 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
                 &l.stats.telemetry_arrivals,
                 l.stats.seq_gaps,
                 l.stats.reordered,
-                &setpoint_times[i],
+                &outbox.setpoint_times[i],
                 dt,
-                std::mem::take(&mut latency_us[i]),
+                std::mem::take(&mut outbox.latency_us[i]),
             )
         })
         .collect();
@@ -499,8 +479,8 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         "clock": match clock { Clock::Wall { .. } => "wall", Clock::Sim(_) => "sim" },
         "dt_ms": dt.as_secs_f64() * 1e3,
         "wire": stats,
-        "unroutable_transmits": unroutable,
-        "tlog_frames": tlog.frames(),
+        "unroutable_transmits": outbox.unroutable,
+        "tlog_frames": outbox.tlog.frames(),
         "vehicles": timing,
     });
     let path = opts.out.join("timing.json");
@@ -526,53 +506,60 @@ fn leader_distance(m: &Mission, sc: &Scenario) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
-/// Sends everything the mission queued. `trigger` is when the datagram that caused it arrived,
-/// for the telemetry-to-set-point latency.
-#[allow(clippy::too_many_arguments)]
-async fn flush(
-    mission: &mut Mission,
-    links: &mut [Link],
-    vehicle_link: &[usize],
-    tlog: &mut Tlog,
-    buf: &mut Vec<u8>,
-    unroutable: &mut u64,
-    now: Duration,
-    setpoint_times: &mut [Vec<Duration>],
-    trigger: Option<Instant>,
-    latency_us: &mut [Vec<f64>],
-) -> Result<()> {
-    while let Some(t) = mission.poll_transmit() {
-        let link = &mut links[vehicle_link[t.vehicle]];
-        let sys = u32::from(mission.link(t.vehicle).system_id);
-        let dest = match link.endpoint {
-            Endpoint::UdpOut(a) => Some(a),
-            Endpoint::UdpIn(_) => link.peers.get(&sys).copied(),
-        };
-        let Some(dest) = dest else {
-            // A udpin endpoint that has not heard this vehicle yet has nowhere to send.
-            *unroutable += 1;
-            continue;
-        };
-        let header = MavHeader {
-            system_id: OUR_SYSTEM_ID,
-            component_id: OUR_COMPONENT_ID,
-            sequence: link.seq,
-        };
-        link.seq = link.seq.wrapping_add(1);
-        buf.clear();
-        wire::serialize(buf, header, &t.msg);
-        if let Err(e) = link.socket.send_to(buf, dest).await {
-            tracing::debug!(error = %e, %dest, "send failed");
-        }
-        tlog.record(unix_us(), buf)?;
-        if matches!(t.msg, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))
-            && mission.phase() == Phase::Formation
-        {
-            setpoint_times[t.vehicle].push(now);
-            if let Some(at) = trigger {
-                latency_us[t.vehicle].push(at.elapsed().as_secs_f64() * 1e6);
+/// Everything on the way out: the sockets, the .tlog and the send statistics.
+struct Outbox {
+    links: Vec<Link>,
+    /// Vehicle index -> its link.
+    vehicle_link: Vec<usize>,
+    tlog: Tlog,
+    buf: Vec<u8>,
+    /// Messages for a udpin vehicle not heard yet (nowhere to send).
+    unroutable: u64,
+    setpoint_times: Vec<Vec<Duration>>,
+    latency_us: Vec<Vec<f64>>,
+}
+
+impl Outbox {
+    /// Sends everything the mission queued. `trigger` is when the datagram that caused it
+    /// arrived, for the telemetry-to-set-point latency.
+    async fn flush(
+        &mut self,
+        mission: &mut Mission,
+        now: Duration,
+        trigger: Option<Instant>,
+    ) -> Result<()> {
+        while let Some(t) = mission.poll_transmit() {
+            let link = &mut self.links[self.vehicle_link[t.vehicle]];
+            let sys = u32::from(mission.link(t.vehicle).system_id);
+            let dest = match link.endpoint {
+                Endpoint::UdpOut(a) => Some(a),
+                Endpoint::UdpIn(_) => link.peers.get(&sys).copied(),
+            };
+            let Some(dest) = dest else {
+                self.unroutable += 1;
+                continue;
+            };
+            let header = MavHeader {
+                system_id: OUR_SYSTEM_ID,
+                component_id: OUR_COMPONENT_ID,
+                sequence: link.seq,
+            };
+            link.seq = link.seq.wrapping_add(1);
+            self.buf.clear();
+            wire::serialize(&mut self.buf, header, &t.msg);
+            if let Err(e) = link.socket.send_to(&self.buf, dest).await {
+                tracing::debug!(error = %e, %dest, "send failed");
+            }
+            self.tlog.record(unix_us(), &self.buf)?;
+            if matches!(t.msg, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))
+                && mission.phase() == Phase::Formation
+            {
+                self.setpoint_times[t.vehicle].push(now);
+                if let Some(at) = trigger {
+                    self.latency_us[t.vehicle].push(at.elapsed().as_secs_f64() * 1e6);
+                }
             }
         }
+        Ok(())
     }
-    Ok(())
 }

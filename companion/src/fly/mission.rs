@@ -6,10 +6,12 @@
 
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavState,
-    MavType, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    MavCmd, MavFrame, MavMessage, MavResult, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
-use proto::autopilot::{AUTOPILOT_COMPONENT, Flavour, Mode, lockstep_echo, type_mask};
+use proto::autopilot::{
+    AUTOPILOT_COMPONENT, Flavour, Mode, gcs_heartbeat, lockstep_echo, type_mask,
+};
 use proto::controller::{Command, Controller, UavState};
 use proto::link::{CommandOutcome, LinkEvent, VehicleLink};
 use proto::scenario::{MissionSection, OnVehicleLost, Scenario};
@@ -1038,16 +1040,4 @@ fn offboard_name(f: Option<Flavour>) -> &'static str {
         Some(f) => Mode::Offboard.name(f),
         None => "OFFBOARD",
     }
-}
-
-/// Our HEARTBEAT: a GCS, so PX4 counts the link for its data-link checks and forwards STATUSTEXT.
-pub fn gcs_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
 }
