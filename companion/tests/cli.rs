@@ -315,3 +315,65 @@ fn an_autopilot_that_never_gets_ready_is_a_clear_error() {
         }
     }
 }
+
+#[test]
+fn ctrl_c_sends_every_vehicle_to_hold_and_exits_130() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let out = tmp("ctrlc");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_companion"))
+        .args([
+            "fly",
+            &repo("configs/narrow-passage.toml"),
+            "--sitl",
+            "--speedup",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+        ])
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut log = String::new();
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        log.push_str(&line);
+        log.push('\n');
+        if line.contains("formation flight starts") {
+            break;
+        }
+    }
+    assert!(log.contains("formation flight starts"), "{log}");
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    for line in lines {
+        log.push_str(&line.unwrap());
+        log.push('\n');
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{log}");
+    let after = log
+        .split("Ctrl-C: stopping every vehicle")
+        .nth(1)
+        .unwrap_or_else(|| panic!("{log}"));
+    // PX4 boots in AUTO.LOITER too: only what the vehicles report after the interrupt counts.
+    for sys in 1..=5 {
+        assert!(
+            after.contains(&format!("system {sys}: mode AUTO.LOITER")),
+            "system {sys} holds: {log}"
+        );
+    }
+    assert!(
+        out.join("summary.json").exists(),
+        "outputs are still written"
+    );
+}
