@@ -31,11 +31,13 @@ fn run(opts: FlyOptions) -> FlyReport {
 
 fn sitl_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
     let out = out_dir(name);
+    // Lock-stepped flights also land at the end (sim time is cheap there).
+    let land = sitl.lockstep;
     let r = run(FlyOptions {
         scenario: sc,
         seed: 1,
         out: out.clone(),
-        land: false,
+        land,
         flavour: None,
         sitl: Some(sitl),
     });

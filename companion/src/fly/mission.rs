@@ -72,8 +72,10 @@ pub enum Step {
     Formation,
     /// Lost (no heartbeat) or out of our control (left OFFBOARD/GUIDED).
     Out,
-    /// Switching to the hold mode at the end.
-    Hold,
+    /// Switching to the hold mode at the end; done when the heartbeat shows it.
+    Hold {
+        mode: Mode,
+    },
     Land,
     Done,
 }
@@ -483,7 +485,7 @@ impl Mission {
         let result = match outcome {
             CommandOutcome::Answered(r) => r,
             CommandOutcome::Unanswered => {
-                if matches!(step, Step::Hold | Step::Land) {
+                if matches!(step, Step::Hold { .. } | Step::Land) {
                     self.log(format!("system {sys}: no answer to {cmd:?}"));
                     self.vehicles[i].step = Step::Done;
                     return;
@@ -553,20 +555,11 @@ impl Mission {
                     );
                 }
             }
-            (Step::Hold, MavCmd::MAV_CMD_DO_SET_MODE) => {
+            (Step::Hold { .. }, MavCmd::MAV_CMD_DO_SET_MODE) => {
+                // Accepted: done once the heartbeat shows the mode (`poll_vehicle`).
                 if !accepted {
                     self.log(format!("system {sys}: hold mode refused ({result:?})"));
-                }
-                if self.lim.land && self.outcome == Some(Outcome::Reached) {
-                    self.vehicles[i].step = Step::Land;
-                    let msg = self.vehicles[i].link.start_command(
-                        now,
-                        MavCmd::MAV_CMD_NAV_LAND,
-                        [0.0; 7],
-                    );
-                    self.send(i, msg);
-                } else {
-                    self.vehicles[i].step = Step::Done;
+                    self.after_hold(now, i);
                 }
             }
             (Step::Land, MavCmd::MAV_CMD_NAV_LAND) if !accepted => {
@@ -850,7 +843,10 @@ impl Mission {
     /// Ending: zero velocity, then the hold mode (PX4 AUTO.LOITER, ArduPilot BRAKE), then land if asked.
     fn begin_hold(&mut self, now: Duration, i: usize) {
         let v = &self.vehicles[i];
-        if matches!(v.step, Step::Out | Step::Done | Step::Hold | Step::Land) {
+        if matches!(
+            v.step,
+            Step::Out | Step::Done | Step::Hold { .. } | Step::Land
+        ) {
             return;
         }
         let controlled = v.link.mode == Some(Mode::Offboard) || v.link.armed;
@@ -863,8 +859,26 @@ impl Mission {
             _ => Mode::Loiter,
         };
         self.send_hold(i, 0.0);
-        self.vehicles[i].step = Step::Hold;
+        self.vehicles[i].step = Step::Hold { mode };
         self.start_set_mode(now, i, mode);
+    }
+
+    /// In its hold mode (or refused it): land if the flight asks for it, else done.
+    fn after_hold(&mut self, now: Duration, i: usize) {
+        let land = self.lim.land
+            && matches!(
+                self.outcome,
+                Some(Outcome::Reached | Outcome::VehicleLost(_))
+            );
+        if land {
+            self.vehicles[i].step = Step::Land;
+            let msg = self.vehicles[i]
+                .link
+                .start_command(now, MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
+            self.send(i, msg);
+        } else {
+            self.vehicles[i].step = Step::Done;
+        }
     }
 
     /// Timers: GCS heartbeat, command retries, deadlines, stale and lost vehicles.
@@ -957,6 +971,21 @@ impl Mission {
                     [LOCAL_POSITION_NED_ID, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
                 );
                 self.send(i, msg);
+            }
+            Step::Hold { mode } if self.vehicles[i].link.mode == Some(mode) => {
+                let sys = self.vehicles[i].spec.system_id;
+                let f = self.vehicles[i].link.flavour.unwrap_or(Flavour::Px4);
+                self.log(format!("system {sys}: holding in {}", mode.name(f)));
+                self.after_hold(now, i);
+            }
+            Step::Land
+                if !self.vehicles[i].link.armed && !self.vehicles[i].link.command_pending() =>
+            {
+                self.log(format!(
+                    "system {}: landed and disarmed",
+                    self.vehicles[i].spec.system_id
+                ));
+                self.vehicles[i].step = Step::Done;
             }
             Step::Settle { since } if now >= since + self.lim.settle => {
                 self.vehicles[i].step = Step::Ready;
