@@ -491,9 +491,11 @@ fn lockstep_does_not_crawl_for_a_dead_guided_client() {
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 1);
     cfg.boot_delay = Some(Duration::from_millis(500));
+    // Paced: while nothing holds the clock (disarmed, or climbing under its own takeoff) an
+    // unpaced sim floods the client's socket and its ACKs can be lost under load.
     cfg.time = TimeMode::Lockstep {
         timeout: Duration::from_millis(100),
-        pace: None,
+        pace: Some(20.0),
     };
     let sim = rt.block_on(Sim::spawn(cfg)).unwrap();
     let c = client_for(&sim, 0, Flavour::ArduPilot, 1.0);

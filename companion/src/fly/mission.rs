@@ -555,12 +555,10 @@ impl Mission {
                     );
                 }
             }
-            (Step::Hold { .. }, MavCmd::MAV_CMD_DO_SET_MODE) => {
-                // Accepted: done once the heartbeat shows the mode (`poll_vehicle`).
-                if !accepted {
-                    self.log(format!("system {sys}: hold mode refused ({result:?})"));
-                    self.after_hold(now, i);
-                }
+            // Accepted: done once the heartbeat shows the mode (`poll_vehicle`).
+            (Step::Hold { .. }, MavCmd::MAV_CMD_DO_SET_MODE) if !accepted => {
+                self.log(format!("system {sys}: hold mode refused ({result:?})"));
+                self.after_hold(now, i);
             }
             (Step::Land, MavCmd::MAV_CMD_NAV_LAND) if !accepted => {
                 self.log(format!("system {sys}: landing refused ({result:?})"));
