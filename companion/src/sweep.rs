@@ -264,7 +264,7 @@ pub fn alpha_label(alpha_deg: f64) -> String {
 pub enum SweepError {
     #[error("{0} does not exist")]
     MissingInput(PathBuf),
-    #[error("cannot list {path}: {source}")]
+    #[error("cannot list {path}")]
     List {
         path: PathBuf,
         #[source]
@@ -284,27 +284,27 @@ pub enum SweepError {
         scenario: String,
         file: PathBuf,
     },
-    #[error("--vary {param}={value}: {source}")]
+    #[error("--vary {param}={value}")]
     BadValue {
         param: &'static str,
         value: f64,
         #[source]
         source: ScenarioError,
     },
-    #[error("run of `{case}` with seed {seed} failed: {source}")]
+    #[error("run of `{case}` with seed {seed} failed")]
     Run {
         case: String,
         seed: u64,
         #[source]
         source: Box<dyn std::error::Error + Send + Sync>,
     },
-    #[error("report of {dir} failed: {source}")]
+    #[error("report of {dir} failed")]
     Report {
         dir: PathBuf,
         #[source]
         source: crate::report::ReportError,
     },
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         path: PathBuf,
         #[source]

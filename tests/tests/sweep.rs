@@ -55,6 +55,18 @@ fn read_csv(path: &std::path::Path) -> Vec<HashMap<String, String>> {
         .collect()
 }
 
+/// An error and its sources, as the binary prints them.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(c) = next {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        next = c.source();
+    }
+    s
+}
+
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-12 * a.abs().max(1.0)
 }
@@ -241,7 +253,11 @@ fn vary_refuses_what_it_cannot_apply_before_running() {
         Some("d=-1,0.8"),
     );
     let e = run_sweep(&cfg).unwrap_err();
-    assert!(e.to_string().contains("formation.d"), "{e}");
+    assert!(
+        matches!(e, SweepError::BadValue { value, .. } if value == -1.0),
+        "{e}"
+    );
+    assert!(chain(&e).contains("formation.d"), "{}", chain(&e));
 
     // A directory without scenarios, and a missing input.
     let empty = fresh_dir("empty");

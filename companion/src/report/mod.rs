@@ -45,7 +45,7 @@ pub const INDEX_HTML: &str = "index.html";
 pub enum ReportError {
     #[error("run directory {0} does not exist (or is not a directory)")]
     NoRunDir(PathBuf),
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
         #[source]
@@ -57,7 +57,7 @@ pub enum ReportError {
         line: usize,
         message: String,
     },
-    #[error("the run's scenario copy is not valid: {0}")]
+    #[error("the run's scenario copy is not valid")]
     Scenario(#[from] proto::ScenarioError),
     #[error("{0} has no samples")]
     Empty(PathBuf),
@@ -66,7 +66,7 @@ pub enum ReportError {
         figure: &'static str,
         message: String,
     },
-    #[error("cannot write {path}: {source}")]
+    #[error("cannot write {path}")]
     Write {
         path: PathBuf,
         #[source]
