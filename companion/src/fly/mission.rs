@@ -536,6 +536,13 @@ impl Mission {
                 } else if retry && now < since + self.lim.arm {
                     // Not ready yet (estimator, pre-arm checks): try again in a second.
                     self.vehicles[i].retry_at = Some(now + Duration::from_secs(1));
+                } else if retry {
+                    let texts = self.vehicles[i].link.recent_texts();
+                    let secs = self.lim.arm.as_secs_f64();
+                    self.fail(
+                        now,
+                        format!("system {sys}: not armed after {secs} s (last answer {result:?}) {texts}"),
+                    );
                 } else {
                     let texts = self.vehicles[i].link.recent_texts();
                     self.fail(
