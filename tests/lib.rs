@@ -9,6 +9,7 @@ pub fn repo_path(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+pub mod flights;
 pub mod sitl_client;
 
 /// A Python virtual environment under the build directory with `packages` installed, created

@@ -1,48 +1,12 @@
 //! End-to-end flights: the companion against the bundled SITL over real UDP on loopback.
 
-use companion::fly::mission::Outcome;
-use companion::fly::{FlyOptions, FlyReport, SitlOptions, fly};
+use companion::fly::SitlOptions;
 use companion::simulate::simulate_to_dir;
-use integration_tests::repo_path;
-use proto::Scenario;
+use integration_tests::flights::{assert_safe, narrow_passage, out_dir, sitl_flight};
 use proto::autopilot::Flavour;
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
-
-fn narrow_passage() -> Scenario {
-    Scenario::load(&repo_path("configs/narrow-passage.toml")).unwrap()
-}
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fly-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn run(opts: FlyOptions) -> FlyReport {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    rt.block_on(fly(opts)).unwrap()
-}
-
-fn sitl_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
-    let out = out_dir(name);
-    // Lock-stepped flights also land at the end (sim time is cheap there).
-    let land = sitl.lockstep;
-    let r = run(FlyOptions {
-        scenario: sc,
-        seed: 1,
-        out: out.clone(),
-        land,
-        flavour: None,
-        sitl: Some(sitl),
-    });
-    (r, out)
-}
 
 type Track = HashMap<(u64, usize), (f64, f64)>;
 
@@ -58,23 +22,6 @@ fn trajectory(dir: &Path) -> Track {
             )
         })
         .collect()
-}
-
-fn assert_safe(r: &FlyReport, r_a: f64) {
-    assert_eq!(r.outcome, Outcome::Reached, "{r:?}");
-    assert!(r.summary.reached_goal);
-    assert!(
-        r.summary.min_pair_distance_after_start > r_a,
-        "{:?}",
-        r.summary
-    );
-    assert_eq!(r.summary.collisions, 0, "{:?}", r.summary);
-    let sitl = r.sitl.as_ref().unwrap();
-    assert!(
-        sitl.collisions.is_empty(),
-        "the SITL saw collisions: {:?}",
-        sitl.collisions
-    );
 }
 
 fn lockstep_matches_simulate(flavour: Flavour) {
@@ -121,31 +68,6 @@ fn px4_lockstep_flight_matches_simulate() {
 #[test]
 fn ardupilot_lockstep_flight_matches_simulate() {
     lockstep_matches_simulate(Flavour::ArduPilot);
-}
-
-#[test]
-fn lossy_jittery_link_still_reaches_the_goal() {
-    // Not lock-step: the SITL runs on its own clock (5x real time to keep the test short;
-    // every rate, timeout and fault runs in sim time) with 5 % loss and 20 ms jitter each way.
-    let sc = narrow_passage();
-    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
-        let mut o = SitlOptions::new(flavour);
-        o.speedup = 5.0;
-        o.faults.loss = 0.05;
-        o.faults.jitter = Duration::from_millis(20);
-        let (r, out) = sitl_flight(&format!("lossy-{flavour}"), sc.clone(), o);
-        assert_safe(&r, sc.params.r_a);
-        let timing: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap())
-                .unwrap();
-        let gaps: u64 = timing["vehicles"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v["sequence_gaps"].as_u64().unwrap())
-            .sum();
-        assert!(gaps > 0, "5 % loss shows up as sequence gaps");
-    }
 }
 
 #[test]
