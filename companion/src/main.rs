@@ -105,6 +105,9 @@ struct FlyArgs {
     /// refused before); the autopilot's own default when absent.
     #[arg(long, value_name = "SECONDS", requires = "sitl")]
     sitl_boot_delay: Option<f64>,
+    /// Bundled SITL: all vehicles behind one UDP port, told apart by system id.
+    #[arg(long, requires = "sitl")]
+    sitl_shared_port: bool,
     /// Treat every vehicle as this autopilot instead of detecting it from HEARTBEAT.
     #[arg(long)]
     flavour: Option<proto::autopilot::Flavour>,
@@ -255,6 +258,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
             .iter()
             .map(|k| parse_kill(k))
             .collect::<Result<_>>()?;
+        o.shared_port = a.sitl_shared_port;
         o.boot_delay = a
             .sitl_boot_delay
             .map(|s| {

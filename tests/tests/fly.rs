@@ -101,3 +101,30 @@ fn a_killed_vehicle_leaves_four_that_reform_and_reach_the_goal() {
         "four vehicles fly on, the dead one left"
     );
 }
+
+#[test]
+fn vehicles_behind_one_port_are_told_apart_by_system_id() {
+    let sc = narrow_passage();
+    let mut o = SitlOptions::new(Flavour::ArduPilot);
+    o.lockstep = true;
+    o.shared_port = true;
+    let (r, _) = sitl_flight("shared-port", sc.clone(), o);
+    assert_safe(&r, sc.params.r_a);
+    assert_eq!(r.port_map.matches("udpout:").count(), 5);
+    let first = r
+        .port_map
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(" via ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap();
+    assert!(
+        r.port_map.lines().skip(1).all(|l| l.contains(first)),
+        "one endpoint for all: {}",
+        r.port_map
+    );
+}

@@ -43,6 +43,8 @@ pub struct SitlOptions {
     /// Vehicles (by index) that die at a sim time: all their traffic stops.
     pub kill: Vec<(usize, Duration)>,
     pub boot_delay: Option<Duration>,
+    /// All vehicles behind one port, told apart by system id (as behind a router).
+    pub shared_port: bool,
 }
 
 impl SitlOptions {
@@ -55,6 +57,7 @@ impl SitlOptions {
             faults: FaultSpec::default(),
             kill: Vec::new(),
             boot_delay: None,
+            shared_port: false,
         }
     }
 }
@@ -188,6 +191,9 @@ async fn start_sitl(
         })
         .collect();
     cfg.boot_delay = o.boot_delay;
+    if o.shared_port {
+        cfg.shared_port = Some(0);
+    }
     if o.ideal {
         cfg.model = ModelParams {
             tau: 0.0,
@@ -212,7 +218,7 @@ async fn start_sitl(
     let mut specs = Vec::new();
     let mut urls = Vec::new();
     for (i, v) in handle.ports().vehicles.iter().enumerate() {
-        let url = format!("udpout:{}", v.local);
+        let url = format!("udpout:{}", handle.ports().shared.unwrap_or(v.local));
         specs.push(VehicleSpec {
             system_id: v.system_id,
             origin: origins[i],
