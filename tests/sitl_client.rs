@@ -271,19 +271,12 @@ impl Client {
     /// Sends COMMAND_LONG and returns the result of its COMMAND_ACK (None: no ACK in time).
     pub fn command(&self, command: MavCmd, p: [f32; 7]) -> Option<MavResult> {
         let mark = self.mark();
-        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
+        self.send(&proto::link::command_long(
+            self.target.system_id,
             command,
-            target_system: self.target.system_id,
-            target_component: 1,
-            confirmation: 0,
-        }));
+            p,
+            0,
+        ));
         // ACKs are immediate on both autopilots; allow generous wall slack.
         let wait = 1.5_f64.max(1.5 * self.target.speed);
         self.wait_for(

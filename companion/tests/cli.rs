@@ -1,33 +1,16 @@
 //! The `companion` binary's contract: exit codes, outputs, and one clear message for bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn companion(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_companion"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run companion")
-}
+mod common;
 
-fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join(rel)
-        .to_string_lossy()
-        .into_owned()
-}
+use common::{companion, repo, stderr};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("companion-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    let d = common::fresh_dir("cli", name);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
 #[test]

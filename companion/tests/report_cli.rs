@@ -2,32 +2,13 @@
 //! they write, and exit code 2 with a message naming what is wrong for bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn companion(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_companion"))
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("run companion")
-}
+mod common;
 
-fn repo(rel: &str) -> String {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join(rel)
-        .to_string_lossy()
-        .into_owned()
-}
+use common::{companion, repo, stderr};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("report-cli-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
+    common::fresh_dir("report-cli", name)
 }
 
 fn svgs(dir: &Path) -> usize {

@@ -17,6 +17,28 @@ pub const COMMAND_ATTEMPTS: u8 = 5;
 /// STATUSTEXTs kept for error messages.
 const TEXTS_KEPT: usize = 8;
 
+/// A COMMAND_LONG for the autopilot of `target_system`.
+pub fn command_long(
+    target_system: u8,
+    command: MavCmd,
+    p: [f32; 7],
+    confirmation: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system,
+        target_component: AUTOPILOT_COMPONENT,
+        confirmation,
+    })
+}
+
 /// The latest `LOCAL_POSITION_NED` of a vehicle, in its own local frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Telemetry {
@@ -243,19 +265,7 @@ impl VehicleLink {
     }
 
     fn command_message(&self, command: MavCmd, p: [f32; 7], confirmation: u8) -> MavMessage {
-        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: self.system_id,
-            target_component: AUTOPILOT_COMPONENT,
-            confirmation,
-        })
+        command_long(self.system_id, command, p, confirmation)
     }
 
     /// Resends the command in flight when its answer is overdue, or gives up on it.

@@ -71,19 +71,7 @@ impl Rig {
 
     fn cmd(&mut self, command: MavCmd, p: [f32; 7]) -> MavResult {
         let before = self.out.len();
-        self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command,
-            target_system: 1,
-            target_component: 1,
-            confirmation: 0,
-        }));
+        self.send(proto::link::command_long(1, command, p, 0));
         self.out[before..]
             .iter()
             .find_map(|(_, m)| match m {
