@@ -553,7 +553,14 @@ impl Outbox {
             link.seq = link.seq.wrapping_add(1);
             self.buf.clear();
             wire::serialize(&mut self.buf, header, &t.msg);
-            if let Err(e) = link.socket.send_to(&self.buf, dest).await {
+            // Straight into the socket; await only when its buffer is full.
+            let sent = match link.socket.try_send_to(&self.buf, dest) {
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    link.socket.send_to(&self.buf, dest).await.map(|_| ())
+                }
+                r => r.map(|_| ()),
+            };
+            if let Err(e) = sent {
                 tracing::debug!(error = %e, %dest, "send failed");
             }
             self.tlog.record(unix_us(), &self.buf)?;

@@ -428,6 +428,9 @@ impl Mission {
                 self.maybe_start_formation(now);
             }
             Step::Formation if self.all_fresh_since_last_step() => self.formation_step(now),
+            // Ending: keep answering with zero velocity until the hold (or the landing) is
+            // confirmed. The hold modes ignore it; a lock-stepped SITL need not wait for us.
+            Step::Hold { .. } | Step::Land => self.send_hold(i, 0.0),
             _ => {}
         }
     }
