@@ -171,10 +171,6 @@ impl MetricsAccumulator {
         }
     }
 
-    pub fn samples(&self) -> u64 {
-        self.samples
-    }
-
     pub fn finish(&self, end: &RunEnd) -> Summary {
         let k = self.samples.max(1) as f64;
         let mean_consecutive_distance = self.consecutive_sum / k;

@@ -95,7 +95,6 @@ pub enum LinkEvent {
 #[derive(Clone, Debug)]
 pub struct VehicleLink {
     pub system_id: u8,
-    flavour_override: Option<Flavour>,
     pub flavour: Option<Flavour>,
     pub last_heartbeat: Option<Duration>,
     pub armed: bool,
@@ -113,7 +112,6 @@ impl VehicleLink {
     pub fn new(system_id: u8, flavour: Option<Flavour>) -> Self {
         Self {
             system_id,
-            flavour_override: flavour,
             flavour,
             last_heartbeat: None,
             armed: false,
@@ -298,11 +296,6 @@ impl VehicleLink {
     /// The last STATUSTEXTs, joined, for error messages.
     pub fn recent_texts(&self) -> String {
         self.texts.iter().cloned().collect::<Vec<_>>().join(" | ")
-    }
-
-    /// Resets what the flavour override does not pin, after a vehicle was lost and returns.
-    pub fn flavour_override(&self) -> Option<Flavour> {
-        self.flavour_override
     }
 }
 

@@ -282,10 +282,6 @@ impl Mission {
         self.step
     }
 
-    pub fn vehicle_step(&self, i: usize) -> Step {
-        self.vehicles[i].step
-    }
-
     pub fn link(&self, i: usize) -> &VehicleLink {
         &self.vehicles[i].link
     }
@@ -1065,10 +1061,6 @@ impl Mission {
             t = t.min(last + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
         }
         t
-    }
-
-    pub fn outcome(&self) -> Option<&Outcome> {
-        self.outcome.as_ref()
     }
 }
 
