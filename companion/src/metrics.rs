@@ -2,7 +2,6 @@
 
 use proto::grid::{min_pair_distance, pairs_within};
 use proto::{FormationFrame, Params, UavState, Vec2, World};
-use rustc_hash::FxHashSet;
 use serde::{Deserialize, Serialize};
 
 /// Metrics of one sample (one row of metrics.csv).
@@ -108,7 +107,8 @@ pub struct MetricsAccumulator {
     min_clearance: f64,
     reconfiguration_max: usize,
     collisions: u64,
-    pairs_in_contact: FxHashSet<(usize, usize)>,
+    /// Pairs inside r_a at the last sample, sorted.
+    pairs_in_contact: Vec<(usize, usize)>,
     inside_obstacle: Vec<bool>,
     scratch_pairs: Vec<(usize, usize)>,
 }
@@ -129,7 +129,7 @@ impl MetricsAccumulator {
             min_clearance: f64::INFINITY,
             reconfiguration_max: 0,
             collisions: 0,
-            pairs_in_contact: FxHashSet::default(),
+            pairs_in_contact: Vec::new(),
             inside_obstacle: Vec::new(),
             scratch_pairs: Vec::new(),
         }
@@ -154,12 +154,17 @@ impl MetricsAccumulator {
             self.min_pair_after_start = self.min_pair_after_start.min(m.min_pair_distance);
         }
         // A collision is counted once when it begins: a pair entering r_a, or a UAV entering an obstacle.
+        // Both lists are sorted ascending, so a binary search tells old contacts from new.
         pairs_within(&positions, self.r_a, &mut self.scratch_pairs);
-        let now: FxHashSet<(usize, usize)> = self.scratch_pairs.iter().copied().collect();
         if after_start {
-            self.collisions += now.difference(&self.pairs_in_contact).count() as u64;
+            let prev = &self.pairs_in_contact;
+            self.collisions += self
+                .scratch_pairs
+                .iter()
+                .filter(|p| prev.binary_search(p).is_err())
+                .count() as u64;
         }
-        self.pairs_in_contact = now;
+        std::mem::swap(&mut self.pairs_in_contact, &mut self.scratch_pairs);
         for (i, p) in positions.iter().enumerate() {
             let clearance = world.clearance(*p);
             self.min_clearance = self.min_clearance.min(clearance);

@@ -434,13 +434,7 @@ impl Vehicle {
     /// The vehicle loses power at `now`: motors off, it falls and stays where it lands.
     pub fn power_off(&mut self, now: Duration) {
         self.integrate_to(now);
-        self.armed = false;
-        self.control = if self.on_ground {
-            Control::Ground
-        } else {
-            Control::Fall
-        };
-        self.guided_vel_at = None;
+        self.do_disarm(now);
     }
 
     /// Books a command the decoder could not read (an unknown command id) that the fleet
