@@ -89,14 +89,7 @@ fn load_100(root: &Path, seconds: f64) {
         .unwrap();
     let (cpu0, wall0) = (thread_cpu(), Instant::now());
     let r = rt
-        .block_on(fly(FlyOptions {
-            scenario: sc,
-            seed: 1,
-            out: out.clone(),
-            land: false,
-            flavour: None,
-            sitl: None,
-        }))
+        .block_on(fly(FlyOptions::new(sc, 1, out.clone())))
         .unwrap();
     let (cpu, wall) = (thread_cpu() - cpu0, wall0.elapsed());
     let _ = stop_tx.send(());
@@ -150,16 +143,9 @@ fn lockstep_narrow_passage(root: &Path) {
             .build()
             .unwrap();
         let t0 = Instant::now();
-        let r = rt
-            .block_on(fly(FlyOptions {
-                scenario: sc.clone(),
-                seed: 1,
-                out: out.clone(),
-                land: false,
-                flavour: None,
-                sitl: Some(o),
-            }))
-            .unwrap();
+        let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
+        fo.sitl = Some(o);
+        let r = rt.block_on(fly(fo)).unwrap();
         walls.push(t0.elapsed().as_secs_f64());
         assert!(r.summary.reached_goal);
         let _ = std::fs::remove_dir_all(&out);

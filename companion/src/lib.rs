@@ -7,4 +7,5 @@ pub mod output;
 pub mod report;
 pub mod sim;
 pub mod simulate;
+pub mod stepper;
 pub mod sweep;

@@ -120,11 +120,18 @@ struct FlyArgs {
     /// Do not draw the figures and index.html into the output directory.
     #[arg(long)]
     no_plots: bool,
+    /// With --sitl: no sockets; the companion and the simulated vehicles in one process on
+    /// one virtual clock (deterministic, as fast as the host computes).
+    #[arg(long, requires = "sitl")]
+    in_memory: bool,
 }
 
-/// Exit codes: 0 the goal was reached, 1 it was not, 2 bad input or an error.
+/// Exit codes: 0 the goal was reached safely (no pair inside r_a after the start, no obstacle
+/// entered), 1 it was not reached, 2 bad input or a start-up failure, 3 reached but unsafe,
+/// 130 interrupted.
 const EXIT_NOT_REACHED: u8 = 1;
 const EXIT_ERROR: u8 = 2;
+const EXIT_UNSAFE: u8 = 3;
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -164,10 +171,19 @@ fn run(cli: Cli) -> Result<ExitCode> {
             if !no_plots {
                 report(&out).context("the run finished but its report failed")?;
             }
-            Ok(if s.reached_goal {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(EXIT_NOT_REACHED)
+            Ok(match (s.reached_goal, s.safe) {
+                (true, true) => ExitCode::SUCCESS,
+                (true, false) => {
+                    eprintln!(
+                        "the leader reached the goal, but the run was not safe: {} collision(s), closest pair after the start {:.3} m (r_a {}), least obstacle clearance {:.3} m",
+                        s.collisions,
+                        s.min_pair_distance_after_start,
+                        s.r_a,
+                        s.min_obstacle_clearance
+                    );
+                    ExitCode::from(EXIT_UNSAFE)
+                }
+                (false, _) => ExitCode::from(EXIT_NOT_REACHED),
             })
         }
         Command::Fly(args) => fly(*args),
@@ -225,6 +241,15 @@ fn report(run_dir: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
+/// A number of seconds for a flag: finite and within `0..=max`, or an error naming the rule.
+fn seconds(flag: &str, s: f64, max: f64) -> Result<std::time::Duration> {
+    anyhow::ensure!(
+        s.is_finite() && (0.0..=max).contains(&s),
+        "{flag}: must be a number of seconds in 0..={max} (got {s})"
+    );
+    Ok(std::time::Duration::from_secs_f64(s))
+}
+
 fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
     let (i, t) = s
         .split_once('@')
@@ -233,69 +258,99 @@ fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
         .parse()
         .with_context(|| format!("--kill {s}: bad vehicle index"))?;
     let t: f64 = t.parse().with_context(|| format!("--kill {s}: bad time"))?;
-    anyhow::ensure!(
-        t.is_finite() && t >= 0.0,
-        "--kill {s}: the time must be >= 0"
-    );
-    Ok((i, std::time::Duration::from_secs_f64(t)))
+    Ok((i, seconds(&format!("--kill {s}"), t, MAX_SIM_SECONDS)?))
 }
 
-/// `companion fly`: exit 0 when the leader reached the goal, 1 when the flight ended
-/// otherwise, 2 when start-up failed, 130 when interrupted.
+/// Longest sim time a flag may name (a week).
+const MAX_SIM_SECONDS: f64 = 7.0 * 86_400.0;
+
+#[cfg(feature = "sitl")]
+fn sitl_options(a: &FlyArgs) -> Result<Option<companion::fly::SitlOptions>> {
+    if !a.sitl {
+        return Ok(None);
+    }
+    let mut o = companion::fly::SitlOptions::new(a.sitl_flavour);
+    o.lockstep = a.lockstep;
+    anyhow::ensure!(
+        a.speedup.is_finite() && a.speedup > 0.0 && a.speedup <= 10_000.0,
+        "--speedup: must be in (0, 10000] (got {})",
+        a.speedup
+    );
+    o.speedup = a.speedup;
+    o.ideal = a.ideal;
+    anyhow::ensure!(
+        a.loss.is_finite() && (0.0..=1.0).contains(&a.loss),
+        "--loss: must be a probability in [0, 1] (got {})",
+        a.loss
+    );
+    o.faults.loss = a.loss;
+    anyhow::ensure!(
+        a.jitter_ms.is_finite() && (0.0..=10_000.0).contains(&a.jitter_ms),
+        "--jitter-ms: must be a number of milliseconds in 0..=10000 (got {})",
+        a.jitter_ms
+    );
+    o.faults.jitter = std::time::Duration::from_secs_f64(a.jitter_ms / 1e3);
+    o.kill = a
+        .kill
+        .iter()
+        .map(|k| parse_kill(k))
+        .collect::<Result<_>>()?;
+    o.shared_port = a.sitl_shared_port;
+    o.boot_delay = a
+        .sitl_boot_delay
+        .map(|s| seconds("--sitl-boot-delay", s, 3600.0))
+        .transpose()?;
+    Ok(Some(o))
+}
+
+/// `companion fly`: see [`EXIT_UNSAFE`] and the README for the exit codes.
 fn fly(a: FlyArgs) -> Result<ExitCode> {
-    use companion::fly::mission::Outcome;
+    use companion::fly::Outcome;
     let sc = Scenario::load(&a.scenario)?;
     let seed = a.seed.unwrap_or(sc.run.seed);
-    let sitl = if a.sitl {
-        let mut o = companion::fly::SitlOptions::new(a.sitl_flavour);
-        o.lockstep = a.lockstep;
-        o.speedup = a.speedup;
-        o.ideal = a.ideal;
-        o.faults.loss = a.loss;
-        o.faults.jitter = std::time::Duration::from_secs_f64(a.jitter_ms.max(0.0) / 1e3);
-        o.kill = a
-            .kill
-            .iter()
-            .map(|k| parse_kill(k))
-            .collect::<Result<_>>()?;
-        o.shared_port = a.sitl_shared_port;
-        o.boot_delay = a
-            .sitl_boot_delay
-            .map(|s| {
-                anyhow::ensure!(
-                    s.is_finite() && s >= 0.0,
-                    "--sitl-boot-delay must be >= 0 (got {s})"
-                );
-                Ok(std::time::Duration::from_secs_f64(s))
-            })
-            .transpose()?;
-        Some(o)
-    } else {
-        None
-    };
-    let opts = companion::fly::FlyOptions {
-        scenario: sc,
-        seed,
-        out: a.out.clone(),
-        land: a.land,
-        flavour: a.flavour,
-        sitl,
-    };
+    let mut opts = companion::fly::FlyOptions::new(sc, seed, a.out.clone());
+    opts.land = a.land;
+    opts.flavour = a.flavour;
+    #[cfg(feature = "sitl")]
+    {
+        opts.sitl = sitl_options(&a)?;
+        opts.in_memory = a.in_memory;
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .context("cannot start the async runtime")?;
     let r = rt.block_on(companion::fly::fly(opts))?;
+    #[cfg(feature = "sitl")]
     if let Some(s) = &r.sitl {
-        tracing::info!(collisions = s.collisions.len(), "bundled SITL finished");
+        tracing::info!(
+            collisions = s.collisions.len(),
+            min_pair_distance_m = s.min_pair_distance_m,
+            min_obstacle_clearance_m = s.min_obstacle_clearance_m,
+            "bundled SITL finished"
+        );
     }
     println!("{}", serde_json::to_string_pretty(&r.summary)?);
     if !a.no_plots {
         report(&a.out).context("the flight finished but its report failed")?;
     }
+    #[cfg(feature = "sitl")]
+    let safe = r.summary.safe && r.sitl.as_ref().is_none_or(|s| s.collisions.is_empty());
+    #[cfg(not(feature = "sitl"))]
+    let safe = r.summary.safe;
     Ok(match r.outcome {
-        Outcome::Reached => ExitCode::SUCCESS,
+        Outcome::Reached if safe => ExitCode::SUCCESS,
+        Outcome::Reached => {
+            eprintln!(
+                "the leader reached the goal, but the flight was not safe: {} collision(s) in telemetry, closest pair after the start {:.3} m (r_a {}), least obstacle clearance {:.3} m",
+                r.summary.collisions,
+                r.summary.min_pair_distance_after_start,
+                r.summary.r_a,
+                r.summary.min_obstacle_clearance
+            );
+            ExitCode::from(EXIT_UNSAFE)
+        }
         Outcome::Interrupted => ExitCode::from(130),
         Outcome::Failed(why) if r.summary.steps == 0 => {
             eprintln!("error: {why}");

@@ -64,6 +64,11 @@ pub struct Summary {
     pub seed: u64,
     pub n: usize,
     pub reached_goal: bool,
+    /// No pair closer than r_a after the start window and no UAV ever inside an obstacle.
+    #[serde(default)]
+    pub safe: bool,
+    #[serde(default)]
+    pub r_a: f64,
     pub steps: u64,
     pub sim_time_s: f64,
     pub formation_error_mean: f64,
@@ -87,7 +92,8 @@ pub struct RunEnd<'a> {
     pub n: usize,
     pub reached_goal: bool,
     pub steps: u64,
-    pub dt: f64,
+    /// Time the run covered: steps x dt offline, the flight clock's span in a flight.
+    pub sim_time_s: f64,
     pub wall_time_s: f64,
 }
 
@@ -184,8 +190,12 @@ impl MetricsAccumulator {
             seed: end.seed,
             n: end.n,
             reached_goal: end.reached_goal,
+            safe: self.collisions == 0
+                && self.min_pair_after_start >= self.r_a
+                && self.min_clearance >= 0.0,
+            r_a: self.r_a,
             steps: end.steps,
-            sim_time_s: end.steps as f64 * end.dt,
+            sim_time_s: end.sim_time_s,
             formation_error_mean: self.formation_error_sum / k,
             // The published statistic: 0.5 * (sum_k m_k / 4 - d) / K, with its hard-coded 4.
             table_error: 0.5 * (self.consecutive_sum / 4.0 - self.d) / k,
@@ -258,7 +268,7 @@ mod tests {
             n: 2,
             reached_goal: true,
             steps: 6,
-            dt: 0.1,
+            sim_time_s: 0.6,
             wall_time_s: 0.0,
         });
         assert_eq!(s.collisions, 2);
@@ -285,7 +295,7 @@ mod tests {
             n: 2,
             reached_goal: true,
             steps: 999,
-            dt: 0.02,
+            sim_time_s: 19.98,
             wall_time_s: 0.0,
         });
         // 0.5 * (1000 * 0.96 / 4 - 1) / 1000 = 0.12 - 0.0005

@@ -47,7 +47,7 @@ pub fn simulate_to_dir(
         n: scenario.n,
         reached_goal: outcome.reached_goal,
         steps: outcome.steps,
-        dt: scenario.run.dt,
+        sim_time_s: outcome.steps as f64 * scenario.run.dt,
         wall_time_s: clock() - started,
     })
 }

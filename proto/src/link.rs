@@ -3,6 +3,8 @@
 //! statistics. A pure state machine: messages and `now` in, messages out, no clock, no IO.
 
 use crate::autopilot::{AUTOPILOT_COMPONENT, Flavour, Mode};
+use crate::seq::SeqTracker;
+use crate::vehicle_clock::{Dated, VehicleClock};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MavCmd, MavLandedState, MavMessage, MavModeFlag, MavResult,
@@ -47,6 +49,12 @@ pub struct Telemetry {
     pub vel: [f32; 3],
     /// When it was received (the caller's clock).
     pub received: Duration,
+    /// When the vehicle took it, on the caller's clock (its `time_boot_ms` plus the estimated
+    /// offset): what the sample's age is measured from.
+    pub sampled: Duration,
+    /// Counts the fresh samples of this link: a later sample has a larger serial, even across
+    /// a vehicle reboot.
+    pub serial: u64,
 }
 
 /// How a command ended.
@@ -69,15 +77,18 @@ struct InFlight {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LinkStats {
     pub frames: u64,
+    /// Well-framed frames of message ids the dialect does not know (skipped whole).
+    pub unknown_frames: u64,
     pub heartbeats: u64,
     pub telemetry: u64,
-    /// Frames missing in the vehicle's sequence numbers.
-    pub seq_gaps: u64,
+    /// The vehicle's sequence numbers: lost, duplicated and late frames.
+    pub seq: SeqTracker,
     /// Telemetry samples that arrived with an older `time_boot_ms` than the newest seen.
     pub reordered: u64,
+    /// Telemetry samples dropped because a value was NaN or infinite.
+    pub non_finite: u64,
     /// Arrival times of the vehicle's telemetry (the caller's clock), for inter-arrival statistics.
     pub telemetry_arrivals: Vec<Duration>,
-    last_seq: Option<u8>,
 }
 
 /// What a message changed, for the caller's log and state machines.
@@ -97,11 +108,15 @@ pub struct VehicleLink {
     pub system_id: u8,
     pub flavour: Option<Flavour>,
     pub last_heartbeat: Option<Duration>,
+    /// Last frame of any kind from the vehicle: what liveness is judged by, since a loaded host
+    /// may delay one heartbeat while the telemetry keeps coming.
+    pub last_heard: Option<Duration>,
     pub armed: bool,
     pub custom_mode: u32,
     pub mode: Option<Mode>,
     pub landed: Option<MavLandedState>,
     pub telemetry: Option<Telemetry>,
+    pub clock: VehicleClock,
     in_flight: Option<InFlight>,
     pub texts: VecDeque<String>,
     pub stats: LinkStats,
@@ -114,14 +129,35 @@ impl VehicleLink {
             system_id,
             flavour,
             last_heartbeat: None,
+            last_heard: None,
             armed: false,
             custom_mode: 0,
             mode: None,
             landed: None,
             telemetry: None,
+            clock: VehicleClock::new(),
             in_flight: None,
             texts: VecDeque::new(),
             stats: LinkStats::default(),
+        }
+    }
+
+    /// Whether a frame with `header` comes from this vehicle's autopilot.
+    pub fn is_ours(&self, header: &MavHeader) -> bool {
+        header.system_id == u32::from(self.system_id) && header.component_id == AUTOPILOT_COMPONENT
+    }
+
+    fn note_frame(&mut self, now: Duration, header: &MavHeader) {
+        self.stats.seq.observe(header.sequence);
+        self.last_heard = Some(now);
+    }
+
+    /// A well-framed frame of a message id the dialect does not know: it still carries a
+    /// sequence number and shows the vehicle is alive.
+    pub fn handle_unknown(&mut self, now: Duration, header: &MavHeader) {
+        if self.is_ours(header) {
+            self.stats.unknown_frames += 1;
+            self.note_frame(now, header);
         }
     }
 
@@ -133,16 +169,11 @@ impl VehicleLink {
         msg: &MavMessage,
         events: &mut Vec<LinkEvent>,
     ) {
-        if header.system_id != u32::from(self.system_id)
-            || header.component_id != AUTOPILOT_COMPONENT
-        {
+        if !self.is_ours(header) {
             return;
         }
         self.stats.frames += 1;
-        if let Some(last) = self.stats.last_seq {
-            self.stats.seq_gaps += u64::from(header.sequence.wrapping_sub(last).wrapping_sub(1));
-        }
-        self.stats.last_seq = Some(header.sequence);
+        self.note_frame(now, header);
         match msg {
             MavMessage::HEARTBEAT(hb) => {
                 self.stats.heartbeats += 1;
@@ -177,21 +208,26 @@ impl VehicleLink {
             MavMessage::LOCAL_POSITION_NED(p) => {
                 self.stats.telemetry += 1;
                 self.stats.telemetry_arrivals.push(now);
-                if let Some(t) = &self.telemetry
-                    && p.time_boot_ms < t.time_boot_ms
-                {
-                    self.stats.reordered += 1;
-                    return;
-                }
                 let vals = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
                 if vals.iter().any(|v| !v.is_finite()) {
+                    self.stats.non_finite += 1;
                     return;
                 }
+                let sampled = match self.clock.date(p.time_boot_ms, now) {
+                    Dated::Fresh(t) => t,
+                    Dated::Late => {
+                        self.stats.reordered += 1;
+                        return;
+                    }
+                };
+                let serial = self.telemetry.map_or(0, |t| t.serial + 1);
                 self.telemetry = Some(Telemetry {
                     time_boot_ms: p.time_boot_ms,
                     ned: [p.x, p.y, p.z],
                     vel: [p.vx, p.vy, p.vz],
                     received: now,
+                    sampled,
+                    serial,
                 });
                 events.push(LinkEvent::Telemetry);
             }
@@ -229,17 +265,17 @@ impl VehicleLink {
         }
     }
 
-    /// Whether a heartbeat arrived within `timeout`.
+    /// Whether anything arrived from the vehicle within `timeout`.
     pub fn alive(&self, now: Duration, timeout: Duration) -> bool {
-        self.last_heartbeat
+        self.last_heard
             .is_some_and(|t| now.saturating_sub(t) <= timeout)
     }
 
-    /// The latest telemetry if it is no older than `max_age`.
+    /// The latest telemetry if the vehicle took it no longer than `max_age` ago.
     pub fn fresh_telemetry(&self, now: Duration, max_age: Duration) -> Option<&Telemetry> {
         self.telemetry
             .as_ref()
-            .filter(|t| now.saturating_sub(t.received) <= max_age)
+            .filter(|t| now.saturating_sub(t.sampled) <= max_age)
     }
 
     pub fn command_pending(&self) -> bool {
@@ -347,6 +383,7 @@ mod tests {
         );
         assert_eq!(ev, vec![LinkEvent::ArmedChanged(true)]);
         assert!(l.alive(Duration::from_secs(3), Duration::from_secs(3)));
+        assert_eq!(l.last_heartbeat, Some(Duration::from_secs(1)));
         assert!(!l.alive(Duration::from_millis(4001), Duration::from_secs(3)));
         // Another system's heartbeat is not ours.
         let other = MavHeader {
@@ -376,7 +413,7 @@ mod tests {
         l.handle(Duration::ZERO, &hdr(250), &pos(100), &mut ev);
         l.handle(Duration::from_millis(20), &hdr(253), &pos(120), &mut ev);
         l.handle(Duration::from_millis(40), &hdr(2), &pos(110), &mut ev);
-        assert_eq!(l.stats.seq_gaps, 2 + 4);
+        assert_eq!(l.stats.seq.lost, 2 + 4);
         assert_eq!(l.stats.reordered, 1);
         assert_eq!(l.telemetry.unwrap().time_boot_ms, 120);
         assert!(

@@ -50,18 +50,38 @@ impl WireStats {
     }
 }
 
+/// One well-framed MAVLink 2 frame found in a datagram. Handed to a callback and dropped at
+/// once, so the message is not boxed.
+#[allow(clippy::large_enum_variant)]
+pub enum Frame<'a> {
+    /// CRC-checked and decoded.
+    Message(MavHeader, MavMessage, &'a [u8]),
+    /// A message id the dialect does not know: its CRC cannot be checked (no CRC_EXTRA), so
+    /// it is skipped whole by its length byte. The header still counts for sequence numbers.
+    Unknown(MavHeader, u32, &'a [u8]),
+}
+
 /// Parses every MAVLink 2 frame in `buf` (a datagram may carry several), calling `f` for each
 /// good one and counting the rest in `stats`.
 pub fn parse_datagram(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(MavHeader, MavMessage)) {
-    parse_frames(buf, stats, |h, m, _| f(h, m));
+    parse_frames(buf, stats, |fr| {
+        if let Frame::Message(h, m, _) = fr {
+            f(h, m)
+        }
+    });
 }
 
-/// Like [`parse_datagram`], also handing over each good frame's raw bytes (for .tlog files).
-pub fn parse_frames(
-    buf: &[u8],
-    stats: &mut WireStats,
-    mut f: impl FnMut(MavHeader, MavMessage, &[u8]),
-) {
+fn header_of(frame: &[u8]) -> MavHeader {
+    MavHeader {
+        system_id: u32::from(frame[5]),
+        component_id: frame[6],
+        sequence: frame[4],
+    }
+}
+
+/// Like [`parse_datagram`], handing over every well-framed frame with its raw bytes (for
+/// .tlog files), frames of unknown message ids included.
+pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'_>)) {
     let mut i = 0;
     while i < buf.len() {
         match buf[i] {
@@ -88,30 +108,27 @@ pub fn parse_frames(
                 let calc =
                     mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(msgid));
                 if crc != calc {
-                    // An unknown id has no CRC_EXTRA, so it always lands here; tell them apart.
-                    if matches!(
-                        MavMessage::parse(MavlinkVersion::V2, msgid, &[]),
-                        Err(mavlink::error::ParserError::UnknownMessage { .. })
-                    ) {
+                    if MavMessage::default_message_from_id(msgid).is_none() {
                         stats.unknown_id += 1;
-                        tracing::debug!(msgid, "unknown message id");
-                    } else {
-                        stats.bad_crc += 1;
-                        tracing::debug!(msgid, "bad CRC");
+                        tracing::trace!(msgid, "unknown message id");
+                        f(Frame::Unknown(header_of(frame), msgid, frame));
+                        i += total;
+                        continue;
                     }
+                    stats.bad_crc += 1;
+                    tracing::debug!(msgid, "bad CRC");
                     // Resynchronise one byte on: a bad frame's length byte cannot be trusted.
                     i += 1;
                     continue;
                 }
-                let header = MavHeader {
-                    system_id: u32::from(frame[5]),
-                    component_id: frame[6],
-                    sequence: frame[4],
-                };
                 match MavMessage::parse(MavlinkVersion::V2, msgid, payload) {
                     Ok(msg) => {
                         stats.frames += 1;
-                        f(header, msg, frame);
+                        f(Frame::Message(header_of(frame), msg, frame));
+                    }
+                    Err(mavlink::error::ParserError::UnknownMessage { .. }) => {
+                        stats.unknown_id += 1;
+                        f(Frame::Unknown(header_of(frame), msgid, frame));
                     }
                     Err(e) => {
                         stats.undecodable += 1;
@@ -232,6 +249,18 @@ mod tests {
         let mut st = WireStats::default();
         parse_datagram(&f, &mut st, |_, _| panic!());
         assert_eq!(st.unknown_id, 1);
+        // Skipped whole, with its header kept: a good frame after it is still read, and no
+        // byte of it counts as garbage.
+        let mut two = f.clone();
+        serialize(&mut two, hdr(), &hb());
+        let mut st = WireStats::default();
+        let mut seen = vec![];
+        parse_frames(&two, &mut st, |fr| match fr {
+            Frame::Unknown(h, id, raw) => seen.push((h.sequence, id, raw.len())),
+            Frame::Message(h, _, _) => seen.push((h.sequence, 0, 0)),
+        });
+        assert_eq!(seen, vec![(9, 0xABCD, f.len()), (9, 0, 0)]);
+        assert_eq!((st.unknown_id, st.garbage_bytes, st.frames), (1, 0, 1));
 
         let mut v1 = Vec::new();
         let mut raw = mavlink::MAVLinkV1MessageRaw::new();

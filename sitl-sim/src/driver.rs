@@ -206,6 +206,47 @@ impl SimConfig {
         Ok(())
     }
 
+    /// The pure fleet these settings describe: one vehicle per origin, its home offset by its
+    /// spawn point, with the model, boot delay and faults. Used by [`Sim::spawn`] and by
+    /// in-memory runs that drive the fleet without sockets.
+    pub fn fleet_config(&self) -> FleetConfig {
+        let n = self.origins.len();
+        let mut faults = vec![self.faults.clone(); n];
+        for (i, f) in &self.vehicle_faults {
+            if let Some(slot) = faults.get_mut(*i) {
+                *slot = f.clone();
+            }
+        }
+        let vehicles = self
+            .origins
+            .iter()
+            .enumerate()
+            .map(|(i, o)| {
+                let mut v = VehicleConfig::new(self.flavour, system_id(i));
+                v.home = self.home.offset(o.x, o.y);
+                v.model = self.model;
+                v.physics_dt = self.physics_dt;
+                if let Some(b) = self.boot_delay {
+                    v.boot_delay = b;
+                }
+                v
+            })
+            .collect();
+        FleetConfig {
+            vehicles,
+            origins: self.origins.clone(),
+            faults,
+            world: self.world.clone(),
+            r_a: self.r_a,
+            seed: self.seed,
+        }
+    }
+
+    /// Checks the settings as [`Sim::spawn`] does, for in-memory runs.
+    pub fn check(&self) -> Result<(), SimError> {
+        self.validate()
+    }
+
     fn bind_addr(&self, i: usize) -> SocketAddr {
         let port = match self.bind_base {
             Some(b) => b.saturating_add(self.port_stride.saturating_mul(i as u16)),
@@ -345,29 +386,7 @@ impl Sim {
             vehicles,
         };
 
-        let mut vcfgs = Vec::new();
-        let mut faults = vec![cfg.faults.clone(); n];
-        for (i, f) in &cfg.vehicle_faults {
-            faults[*i] = f.clone();
-        }
-        for (i, o) in cfg.origins.iter().enumerate() {
-            let mut v = VehicleConfig::new(cfg.flavour, system_id(i));
-            v.home = cfg.home.offset(o.x, o.y);
-            v.model = cfg.model;
-            v.physics_dt = cfg.physics_dt;
-            if let Some(b) = cfg.boot_delay {
-                v.boot_delay = b;
-            }
-            vcfgs.push(v);
-        }
-        let fleet = Fleet::new(FleetConfig {
-            vehicles: vcfgs,
-            origins: cfg.origins.clone(),
-            faults,
-            world: cfg.world.clone(),
-            r_a: cfg.r_a,
-            seed: cfg.seed,
-        });
+        let fleet = Fleet::new(cfg.fleet_config());
 
         let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
         let mut readers = Vec::new();

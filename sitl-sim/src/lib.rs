@@ -6,12 +6,14 @@
 //! - [`faults`]: seeded link faults in sim time, pure.
 //! - [`fleet`]: all vehicles, their links, collision detection and the lock-step gate, pure.
 //! - [`driver`]: the thin tokio layer: UDP sockets, the clock (real, sped up or lock-step).
+//! - [`rig`]: vehicles for a scenario, started in-process for a client program.
 //!
 //! [`Sim::spawn`] starts everything in-process; see `docs/sitl.md`.
 
 pub mod driver;
 pub mod faults;
 pub mod fleet;
+pub mod rig;
 pub mod vehicle;
 pub mod wire;
 

@@ -1,50 +1,39 @@
-//! End-to-end flights: the companion against the bundled SITL over real UDP on loopback.
+//! Flights of the flight core against the bundled SITL's pure fleet, in memory on a virtual
+//! clock: deterministic, no ports, no wall-clock margins.
 
-use companion::fly::SitlOptions;
+use companion::fly::harness::Direction;
+use companion::fly::{Event, Outcome, SitlOptions};
 use companion::simulate::simulate_to_dir;
-use integration_tests::flights::{assert_safe, narrow_passage, out_dir, sitl_flight};
+use integration_tests::flights::{
+    assert_safe, carries, flying_at_end, memory_flight, memory_flight_with, narrow_passage,
+    out_dir, trajectory, worst_deviation,
+};
+use integration_tests::repo_path;
+use proto::Scenario;
 use proto::autopilot::Flavour;
-use std::collections::HashMap;
-use std::path::Path;
 use std::time::Duration;
 
-type Track = HashMap<(u64, usize), (f64, f64)>;
+/// Largest distance between a flight of ideal vehicles and `simulate` of the same scenario and
+/// seed, over every sample, as docs/fly.md gives it: the telemetry's f32 rounding.
+const IDEAL_MATCH_M: f64 = 3.2e-6;
+/// The same for the reference profile's sequential update.
+const REFERENCE_MATCH_M: f64 = 5.2e-6;
 
-fn trajectory(dir: &Path) -> Track {
-    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
-    text.lines()
-        .skip(1)
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            (
-                (f[0].parse().unwrap(), f[2].parse().unwrap()),
-                (f[3].parse().unwrap(), f[4].parse().unwrap()),
-            )
-        })
-        .collect()
-}
-
-fn lockstep_matches_simulate(flavour: Flavour) {
-    let sc = narrow_passage();
+fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64) {
     let mut o = SitlOptions::new(flavour);
-    o.lockstep = true;
     o.ideal = true;
-    let (r, out) = sitl_flight(&format!("lockstep-{flavour}"), sc.clone(), o);
+    let (r, out) = memory_flight(name, sc.clone(), o);
     assert_safe(&r, sc.params.r_a);
-    let sim_dir = out_dir(&format!("sim-{flavour}"));
-    let s = simulate_to_dir(&sc, 1, &sim_dir, || 0.0).unwrap();
+    let sim_dir = out_dir(&format!("sim-{name}"));
+    let s = simulate_to_dir(sc, 1, &sim_dir, || 0.0).unwrap();
     assert_eq!(r.summary.steps, s.steps, "same number of control steps");
-    let (a, b) = (trajectory(&out), trajectory(&sim_dir));
-    assert_eq!(a.len(), b.len());
-    let worst = b
-        .iter()
-        .map(|(k, p)| {
-            let q = a[k];
-            ((q.0 - p.0).powi(2) + (q.1 - p.1).powi(2)).sqrt()
-        })
-        .fold(0.0, f64::max);
+    let worst = worst_deviation(&trajectory(&out), &trajectory(&sim_dir));
+    eprintln!(
+        "{name}: worst deviation from simulate {worst:.2e} m over {} steps",
+        s.steps
+    );
     assert!(
-        worst < 1e-3,
+        worst < tolerance,
         "flown trajectory deviates from simulate by {worst} m"
     );
     for f in ["metrics.csv", "summary.json", "flight.tlog", "timing.json"] {
@@ -52,79 +41,237 @@ fn lockstep_matches_simulate(flavour: Flavour) {
     }
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    assert_eq!(timing["clock"], "virtual");
     for v in timing["vehicles"].as_array().unwrap() {
-        // 50 Hz telemetry in sim time.
         let hz = v["telemetry_rate_hz"].as_f64().unwrap();
-        assert!((hz - 50.0).abs() < 5.0, "{v}");
+        assert!((hz - 50.0).abs() < 1.0, "50 Hz telemetry: {v}");
+        assert_eq!(v["sequence_gaps"], 0, "{v}");
         assert!(v["setpoints_sent"].as_u64().unwrap() >= r.summary.steps);
     }
 }
 
 #[test]
-fn px4_lockstep_flight_matches_simulate() {
-    lockstep_matches_simulate(Flavour::Px4);
+fn px4_flight_of_ideal_vehicles_matches_simulate() {
+    matches_simulate(&narrow_passage(), Flavour::Px4, "ideal-px4", IDEAL_MATCH_M);
 }
 
 #[test]
-fn ardupilot_lockstep_flight_matches_simulate() {
-    lockstep_matches_simulate(Flavour::ArduPilot);
+fn ardupilot_flight_of_ideal_vehicles_matches_simulate() {
+    matches_simulate(
+        &narrow_passage(),
+        Flavour::ArduPilot,
+        "ideal-ardupilot",
+        IDEAL_MATCH_M,
+    );
+}
+
+#[test]
+fn the_reference_profile_flies_its_sequential_update() {
+    let sc = Scenario::load(&repo_path("configs/reference/narrow-passage.toml")).unwrap();
+    matches_simulate(&sc, Flavour::Px4, "reference", REFERENCE_MATCH_M);
+}
+
+#[test]
+fn a_lossy_jittery_link_reaches_the_goal_and_repeats_exactly() {
+    // 5 % loss and 20 ms of jitter each way, the default vehicle model with its velocity lag.
+    let sc = narrow_passage();
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        let mut o = SitlOptions::new(flavour);
+        o.faults.loss = 0.05;
+        o.faults.jitter = Duration::from_millis(20);
+        let (r, out) = memory_flight(&format!("lossy-{flavour}"), sc.clone(), o.clone());
+        assert_eq!(r.outcome, Outcome::Reached, "{r:?}");
+        let min = r.summary.min_pair_distance_after_start;
+        eprintln!("{flavour}: closest pair after the start {min:.3} m");
+        assert!(r.summary.min_obstacle_clearance > 0.0, "{:?}", r.summary);
+        let timing: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap())
+                .unwrap();
+        let gaps: u64 = timing["vehicles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v["sequence_gaps"].as_u64().unwrap())
+            .sum();
+        assert!(gaps > 0, "5 % loss shows up as sequence gaps");
+        let (_, again) = memory_flight(&format!("lossy-{flavour}-again"), sc.clone(), o);
+        assert_eq!(
+            std::fs::read(out.join("trajectory.csv")).unwrap(),
+            std::fs::read(again.join("trajectory.csv")).unwrap(),
+            "the same seed flies the same trajectory"
+        );
+    }
 }
 
 #[test]
 fn a_killed_vehicle_leaves_four_that_reform_and_reach_the_goal() {
     let sc = narrow_passage();
     let mut o = SitlOptions::new(Flavour::Px4);
-    o.lockstep = true;
     // The right wingtip (slot 4) dies during the formation flight.
     o.kill = vec![(4, Duration::from_secs(20))];
-    let (r, out) = sitl_flight("kill", sc.clone(), o);
+    let (r, out) = memory_flight("kill", sc.clone(), o);
     assert_safe(&r, sc.params.r_a);
-    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
-    let last_step: u64 = traj
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    let at_end: Vec<usize> = traj
-        .lines()
-        .skip(1)
-        .filter(|l| l.starts_with(&format!("{last_step},")))
-        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
-        .collect();
-    assert_eq!(
-        at_end,
-        vec![0, 1, 2, 3],
-        "four vehicles fly on, the dead one left"
+    assert_eq!(flying_at_end(&out), vec![0, 1, 2, 3], "the dead one left");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, Event::Reformed { vehicles: 4, .. })),
+        "{:?}",
+        r.events
+    );
+}
+
+fn ended_with(r: &companion::fly::FlyReport, f: impl Fn(&Event) -> bool, what: &str) {
+    assert!(r.events.iter().any(f), "expected {what}: {:?}", r.events);
+}
+
+#[test]
+fn a_silent_vehicle_fails_the_start_naming_it() {
+    let mut sc = narrow_passage();
+    sc.file.mission.connect_timeout_s = 20.0;
+    // System 3 (vehicle 2) never gets a word through.
+    let (r, _) = memory_flight_with(
+        "silent",
+        sc,
+        SitlOptions::new(Flavour::Px4),
+        &mut |_, _, v, _| v != 2,
+        None,
+    );
+    let Outcome::Failed(why) = &r.outcome else {
+        panic!("{:?}", r.outcome)
+    };
+    assert!(
+        why.contains("system 3") && why.contains("no heartbeat"),
+        "{why}"
+    );
+    assert_eq!(r.summary.steps, 0);
+}
+
+/// Drops vehicle 0's positions from `after` on; everything else passes.
+fn positions_stop(after: Duration) -> impl FnMut(Duration, Direction, usize, &[u8]) -> bool {
+    move |t, d, v, bytes| {
+        !(d == Direction::FromVehicle && v == 0 && t > after && carries(bytes, 32))
+    }
+}
+
+#[test]
+fn positions_that_stop_during_an_ardupilot_climb_time_out() {
+    let mut sc = narrow_passage();
+    sc.file.mission.climb_timeout_s = 15.0;
+    // Vehicle 0 keeps its heartbeat but sends no position after 9 s (during its own takeoff,
+    // which needs no set-points): only the climb deadline can end the wait.
+    let (r, _) = memory_flight_with(
+        "no-positions-ardupilot",
+        sc,
+        SitlOptions::new(Flavour::ArduPilot),
+        &mut positions_stop(Duration::from_secs(9)),
+        None,
+    );
+    let Outcome::Failed(why) = &r.outcome else {
+        panic!("{:?}", r.outcome)
+    };
+    assert!(
+        why.contains("system 1") && why.contains("did not reach 5 m in 15 s"),
+        "{why}"
     );
 }
 
 #[test]
-fn vehicles_behind_one_port_are_told_apart_by_system_id() {
-    let sc = narrow_passage();
-    let mut o = SitlOptions::new(Flavour::ArduPilot);
-    o.lockstep = true;
-    o.shared_port = true;
-    let (r, _) = sitl_flight("shared-port", sc.clone(), o);
-    assert_safe(&r, sc.params.r_a);
-    assert_eq!(r.port_map.matches("udpout:").count(), 5);
-    let first = r
-        .port_map
-        .lines()
-        .nth(1)
-        .unwrap()
-        .split(" via ")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap();
-    assert!(
-        r.port_map.lines().skip(1).all(|l| l.contains(first)),
-        "one endpoint for all: {}",
-        r.port_map
+fn a_px4_failsafe_during_the_climb_is_noticed() {
+    // Without positions the companion sends no set-points; PX4's offboard-loss failsafe
+    // switches to AUTO.RTL, and the start fails naming it.
+    let (r, _) = memory_flight_with(
+        "no-positions-px4",
+        narrow_passage(),
+        SitlOptions::new(Flavour::Px4),
+        &mut positions_stop(Duration::from_secs(6)),
+        None,
     );
+    let Outcome::Failed(why) = &r.outcome else {
+        panic!("{:?}", r.outcome)
+    };
+    assert!(
+        why.contains("system 1 left OFFBOARD (now AUTO.RTL)"),
+        "{why}"
+    );
+}
+
+#[test]
+fn an_autopilot_that_never_gets_ready_is_a_clear_error() {
+    let mut sc = narrow_passage();
+    sc.file.mission.arm_timeout_s = 8.0;
+    // PX4 reports positions long before its estimator lets it arm; this one never does.
+    let mut o = SitlOptions::new(Flavour::Px4);
+    o.boot_delay = Some(Duration::from_secs(3600));
+    let (r, _) = memory_flight("never-ready", sc, o);
+    let Outcome::Failed(why) = &r.outcome else {
+        panic!("{:?}", r.outcome)
+    };
+    assert!(why.contains("not armed after 8 s"), "{why}");
+    assert!(
+        why.contains("Resolve system health"),
+        "the autopilot's own words: {why}"
+    );
+}
+
+#[test]
+fn hold_all_stops_everyone_when_one_is_lost() {
+    let mut sc = narrow_passage();
+    sc.file.mission.on_vehicle_lost = proto::scenario::OnVehicleLost::HoldAll;
+    let mut o = SitlOptions::new(Flavour::Px4);
+    o.kill = vec![(1, Duration::from_secs(20))];
+    let (r, _) = memory_flight("hold-all", sc, o);
+    assert!(
+        matches!(r.outcome, Outcome::VehicleLost(_)),
+        "{:?}",
+        r.outcome
+    );
+    for sys in [1u8, 3, 4, 5] {
+        ended_with(
+            &r,
+            |e| matches!(e, Event::Holding { system_id, .. } if *system_id == sys),
+            &format!("system {sys} holding"),
+        );
+    }
+}
+
+#[test]
+fn land_all_lands_everyone_when_one_is_lost() {
+    let mut sc = narrow_passage();
+    sc.file.mission.on_vehicle_lost = proto::scenario::OnVehicleLost::LandAll;
+    let mut o = SitlOptions::new(Flavour::ArduPilot);
+    o.kill = vec![(3, Duration::from_secs(20))];
+    let (r, _) = memory_flight("land-all", sc, o);
+    assert!(
+        matches!(r.outcome, Outcome::VehicleLost(_)),
+        "{:?}",
+        r.outcome
+    );
+    for sys in [1u8, 2, 3, 5] {
+        ended_with(
+            &r,
+            |e| matches!(e, Event::Landed { system_id } if *system_id == sys),
+            &format!("system {sys} landed"),
+        );
+    }
+}
+
+#[test]
+fn an_interrupt_sends_every_vehicle_to_its_hold_mode() {
+    let sc = narrow_passage();
+    let (r, _) = memory_flight_with(
+        "interrupt",
+        sc,
+        SitlOptions::new(Flavour::ArduPilot),
+        &mut |_, _, _, _| true,
+        Some(Duration::from_secs(25)),
+    );
+    assert_eq!(r.outcome, Outcome::Interrupted);
+    for sys in 1u8..=5 {
+        ended_with(
+            &r,
+            |e| matches!(e, Event::Holding { system_id, mode } if *system_id == sys && mode == "BRAKE"),
+            &format!("system {sys} in BRAKE"),
+        );
+    }
 }

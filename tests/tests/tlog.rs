@@ -44,16 +44,9 @@ fn pymavlink_reads_the_flight_tlog() {
     let mut sitl = SitlOptions::new(Flavour::Px4);
     sitl.lockstep = true;
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let r = rt
-        .block_on(fly(FlyOptions {
-            scenario: sc,
-            seed: 1,
-            out: out.clone(),
-            land: false,
-            flavour: None,
-            sitl: Some(sitl),
-        }))
-        .unwrap();
+    let mut o = FlyOptions::new(sc, 1, out.clone());
+    o.sitl = Some(sitl);
+    let r = rt.block_on(fly(o)).unwrap();
     assert!(r.summary.reached_goal);
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();

@@ -1,10 +1,28 @@
-//! `companion fly`: the formation flown over MAVLink, against the bundled SITL or real vehicles.
+//! `companion fly`: the formation flown over MAVLink, against real vehicles or the bundled SITL.
 //!
-//! [`mission`] decides everything (pure); [`driver`] moves bytes and owns the clock.
+//! [`flight::FlightCore`] decides everything and does no IO; [`driver`] moves its datagrams
+//! over UDP on the wall clock (or the in-process SITL's clock); [`harness`] wires it to the
+//! simulated fleet in memory on a virtual clock. See `docs/design.md`.
 
 pub mod driver;
-pub mod mission;
+mod ending;
+pub mod event;
+pub mod flight;
+mod formation;
+#[cfg(feature = "sitl")]
+pub mod harness;
+pub mod outbox;
+pub mod record;
+pub mod routing;
+pub mod spec;
+mod startup;
 pub mod timing;
 pub mod tlog;
+mod vehicle;
 
-pub use driver::{FlyOptions, FlyReport, SitlOptions, fly};
+#[cfg(feature = "sitl")]
+pub use driver::SitlOptions;
+pub use driver::{FlyOptions, FlyReport, fly};
+pub use event::{Event, Outcome};
+pub use flight::{CoreOptions, FlightCore, Phase};
+pub use spec::VehicleSpec;

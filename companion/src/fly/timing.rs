@@ -1,6 +1,7 @@
 //! `timing.json`: per-vehicle message timing of a flight (telemetry rate and inter-arrival
 //! percentiles, sequence gaps, set-point send jitter, telemetry-to-set-point latency).
 
+use proto::link::LinkStats;
 use serde::Serialize;
 use std::time::Duration;
 
@@ -43,8 +44,15 @@ pub struct VehicleTiming {
     /// Samples per second of the flight clock, over the span they arrived in.
     pub telemetry_rate_hz: f64,
     pub telemetry_inter_arrival_ms: Percentiles,
+    /// Frames missing from the vehicle's sequence numbers (late ones not counted).
     pub sequence_gaps: u64,
+    /// Frames that arrived twice, and after a later one.
+    pub duplicate_frames: u64,
+    pub late_frames: u64,
+    /// Telemetry samples older than the newest one seen (dropped).
     pub reordered: u64,
+    /// Well-framed frames of message ids the dialect does not know (skipped whole).
+    pub unknown_message_frames: u64,
     pub setpoints_sent: usize,
     pub setpoint_interval_ms: Percentiles,
     /// |interval - dt| of consecutive set-points.
@@ -57,13 +65,12 @@ pub struct VehicleTiming {
 impl VehicleTiming {
     pub fn new(
         system_id: u8,
-        arrivals: &[Duration],
-        sequence_gaps: u64,
-        reordered: u64,
+        link: &LinkStats,
         setpoints: &[Duration],
         dt: Duration,
         latency_us: Vec<f64>,
     ) -> Self {
+        let arrivals = &link.telemetry_arrivals;
         let span = match (arrivals.first(), arrivals.last()) {
             (Some(a), Some(b)) if b > a => (*b - *a).as_secs_f64(),
             _ => 0.0,
@@ -79,8 +86,11 @@ impl VehicleTiming {
                 0.0
             },
             telemetry_inter_arrival_ms: Percentiles::of(intervals_ms(arrivals)),
-            sequence_gaps,
-            reordered,
+            sequence_gaps: link.seq.lost,
+            duplicate_frames: link.seq.duplicates,
+            late_frames: link.seq.reordered,
+            reordered: link.reordered,
+            unknown_message_frames: link.unknown_frames,
             setpoints_sent: setpoints.len(),
             setpoint_jitter_ms: Percentiles::of(sp.iter().map(|x| (x - dt_ms).abs()).collect()),
             setpoint_interval_ms: Percentiles::of(sp),
@@ -103,9 +113,15 @@ mod tests {
     #[test]
     fn timing_from_arrivals() {
         let ms = Duration::from_millis;
-        let arrivals: Vec<Duration> = (0..=50).map(|k| ms(20 * k)).collect();
+        let mut link = LinkStats {
+            telemetry_arrivals: (0..=50).map(|k| ms(20 * k)).collect(),
+            ..Default::default()
+        };
+        for s in [0, 1, 4] {
+            link.seq.observe(s);
+        }
         let sp = vec![ms(0), ms(20), ms(45)];
-        let t = VehicleTiming::new(1, &arrivals, 2, 0, &sp, ms(20), vec![100.0]);
+        let t = VehicleTiming::new(1, &link, &sp, ms(20), vec![100.0]);
         assert!((t.telemetry_rate_hz - 50.0).abs() < 1e-9);
         assert_eq!(t.telemetry_inter_arrival_ms.max, 20.0);
         assert_eq!(t.setpoint_jitter_ms.max, 5.0);

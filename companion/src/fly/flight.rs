@@ -1,0 +1,557 @@
+//! The flight core: every decision of a flight, as one state machine with no IO and no clock.
+//!
+//! In the style of quinn-proto's `Connection` and str0m's `Rtc`: a driver hands in datagrams
+//! with their receive time ([`FlightCore::handle_datagram`]) and wakes it at its deadline
+//! ([`FlightCore::handle_timeout`]); [`FlightCore::poll_output`] hands out datagrams to send,
+//! typed events and the next deadline. Routing by system id, pinned peers, sequence numbers,
+//! frame parsing and the .tlog record are all inside, so a flight in memory against the pure
+//! simulated fleet is the same flight as one over UDP.
+
+use super::ending;
+use super::event::{Event, Outcome};
+use super::formation::Formation;
+use super::outbox::{Outbox, Output, TlogBuffer};
+use super::routing::{DuplicateSystem, Route, RouteStats, Routing};
+use super::spec::{HEARTBEAT_PERIOD, Limits, VehicleSpec};
+use super::startup;
+use super::vehicle::{Cx, Fail, State, Timer, Vehicle};
+use crate::stepper::Stepper;
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use proto::autopilot::{Mode, gcs_heartbeat};
+use proto::endpoint::Endpoint;
+use proto::link::{LinkEvent, VehicleLink};
+use proto::scenario::Scenario;
+use proto::timers::Timers;
+use proto::wire::{self, Frame, WireStats};
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// The flight's phase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    Startup,
+    Formation,
+    Ending,
+    Finished,
+}
+
+impl Phase {
+    pub fn name(self) -> &'static str {
+        match self {
+            Phase::Startup => "startup",
+            Phase::Formation => "formation",
+            Phase::Ending => "ending",
+            Phase::Finished => "finished",
+        }
+    }
+}
+
+/// Options of the core beyond the scenario.
+#[derive(Clone, Debug, Default)]
+pub struct CoreOptions {
+    /// Land every vehicle at the end (after the goal or a vehicle lost to `land_all`).
+    pub land: bool,
+    /// Keep a .tlog in memory, timestamped from this Unix time (us) at flight time zero.
+    pub tlog_epoch_us: Option<u64>,
+}
+
+pub struct FlightCore {
+    pub(super) lim: Limits,
+    pub(super) vehicles: Vec<Vehicle>,
+    pub(super) out: Outbox,
+    pub(super) timers: Timers<Timer>,
+    pub(super) phase: Phase,
+    pub(super) formation: Formation,
+    pub(super) stepper: Stepper,
+    pub(super) outcome: Option<Outcome>,
+    pub(super) now: Duration,
+    wire: WireStats,
+    frames: Vec<(MavHeader, Option<MavMessage>)>,
+    link_events: Vec<LinkEvent>,
+}
+
+impl FlightCore {
+    pub fn new(
+        scenario: &Scenario,
+        vehicles: Vec<VehicleSpec>,
+        opts: CoreOptions,
+    ) -> Result<Self, DuplicateSystem> {
+        let lim = Limits::new(&scenario.file.mission, scenario.run.dt, opts.land);
+        let routing = Routing::new(
+            vehicles.iter().map(|v| (v.system_id, v.endpoint)),
+            lim.hb_timeout,
+        )?;
+        let n = vehicles.len();
+        let mut timers = Timers::new();
+        timers.set(Timer::GcsHeartbeat, Duration::ZERO);
+        timers.set(Timer::Connect, lim.connect);
+        Ok(Self {
+            out: Outbox::new(routing, n, opts.tlog_epoch_us.map(TlogBuffer::new)),
+            vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
+            formation: Formation::new(n),
+            stepper: Stepper::new(scenario),
+            lim,
+            timers,
+            phase: Phase::Startup,
+            outcome: None,
+            now: Duration::ZERO,
+            wire: WireStats::default(),
+            frames: Vec::new(),
+            link_events: Vec::new(),
+        })
+    }
+
+    /// One per link: the driver binds a socket for each (`udpin`: the address; `udpout`: an
+    /// ephemeral port) and passes the link's index with every datagram.
+    pub fn endpoints(&self) -> &[Endpoint] {
+        self.out.routing.endpoints()
+    }
+
+    pub fn link_of(&self, vehicle: usize) -> usize {
+        self.out.routing.link_of(vehicle)
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    pub fn len(&self) -> usize {
+        self.vehicles.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.vehicles.is_empty()
+    }
+
+    pub fn spec(&self, i: usize) -> &VehicleSpec {
+        &self.vehicles[i].spec
+    }
+
+    pub fn link(&self, i: usize) -> &VehicleLink {
+        &self.vehicles[i].link
+    }
+
+    /// Control steps flown so far.
+    pub fn step_index(&self) -> u64 {
+        self.stepper.step_index()
+    }
+
+    pub fn wire_stats(&self) -> WireStats {
+        self.wire
+    }
+
+    pub fn route_stats(&self) -> RouteStats {
+        self.out.routing.stats
+    }
+
+    /// Flight-clock times of vehicle `i`'s formation set-points.
+    pub fn setpoint_times(&self, i: usize) -> &[Duration] {
+        &self.out.setpoint_times[i]
+    }
+
+    /// The .tlog bytes recorded since the last call, for the driver to append to its file.
+    pub fn tlog_bytes(&mut self) -> Option<&mut Vec<u8>> {
+        self.out.tlog.as_mut().map(|t| &mut t.bytes)
+    }
+
+    pub fn tlog_frames(&self) -> u64 {
+        self.out.tlog.as_ref().map_or(0, |t| t.frames)
+    }
+
+    /// Formation-frame position of the current leader as last reported.
+    pub fn leader_position(&self) -> Option<proto::Vec2> {
+        let slots = self.formation.slots();
+        if slots.is_empty() {
+            return None;
+        }
+        self.vehicles[slots[proto::vshape::leader_index(slots.len())]].position()
+    }
+
+    pub fn poll_output(&mut self) -> Output {
+        if let Some(o) = self.out.queue.pop_front() {
+            return o;
+        }
+        Output::Timeout(self.timers.next_deadline().unwrap_or(Duration::MAX))
+    }
+
+    fn advance_clock(&mut self, now: Duration) -> Duration {
+        self.now = self.now.max(now);
+        self.now
+    }
+
+    /// Takes in one datagram received on `link` from `from` at `now` (its receive time: a
+    /// busy driver must not make a live vehicle look silent).
+    pub fn handle_datagram(&mut self, now: Duration, link: usize, from: SocketAddr, bytes: &[u8]) {
+        let now = self.advance_clock(now);
+        let mut frames = std::mem::take(&mut self.frames);
+        let tlog = &mut self.out.tlog;
+        wire::parse_frames(bytes, &mut self.wire, |f| {
+            let (h, m, raw) = match f {
+                Frame::Message(h, m, raw) => (h, Some(m), raw),
+                Frame::Unknown(h, _, raw) => (h, None, raw),
+            };
+            if let Some(t) = tlog.as_mut() {
+                t.record(now, raw);
+            }
+            frames.push((h, m));
+        });
+        for (h, m) in frames.drain(..) {
+            let Ok(sys) = u8::try_from(h.system_id) else {
+                self.out.routing.stats.unknown_system += 1;
+                continue;
+            };
+            let i = match self.out.routing.route(now, link, from, sys) {
+                Route::Vehicle(i) => i,
+                Route::Repinned { vehicle, from: old } => {
+                    self.out.event(Event::Repinned {
+                        system_id: sys,
+                        from: old,
+                        to: from,
+                    });
+                    vehicle
+                }
+                Route::UnknownSystem | Route::Foreign => continue,
+            };
+            match m {
+                Some(m) => self.on_message(i, &h, &m),
+                None => self.vehicles[i].link.handle_unknown(now, &h),
+            }
+            if self.vehicles[i].link.last_heard.is_some() {
+                self.timers
+                    .set_earliest(Timer::Liveness(i), now + self.lim.hb_timeout);
+            }
+        }
+        self.frames = frames;
+    }
+
+    /// Runs every timer due at `now`.
+    pub fn handle_timeout(&mut self, now: Duration) {
+        let now = self.advance_clock(now);
+        while let Some(t) = self.timers.pop_expired(now) {
+            self.on_timer(t);
+        }
+    }
+
+    /// Stop now: zero velocity to every vehicle we control, then hold mode (Ctrl-C).
+    pub fn interrupt(&mut self, now: Duration) {
+        self.advance_clock(now);
+        if matches!(self.phase, Phase::Ending | Phase::Finished) {
+            return;
+        }
+        self.out.event(Event::Interrupted);
+        self.finish(Outcome::Interrupted);
+    }
+
+    /// The context for vehicle `i`'s handlers (split borrows of the core's fields).
+    pub(super) fn split_vehicle(&mut self, i: usize) -> (&mut Vehicle, Cx<'_>) {
+        (
+            &mut self.vehicles[i],
+            Cx {
+                now: self.now,
+                i,
+                lim: &self.lim,
+                out: &mut self.out,
+                timers: &mut self.timers,
+            },
+        )
+    }
+
+    fn on_message(&mut self, i: usize, h: &MavHeader, m: &MavMessage) {
+        let mut events = std::mem::take(&mut self.link_events);
+        events.clear();
+        let now = self.now;
+        self.vehicles[i].link.handle(now, h, m, &mut events);
+        if matches!(m, MavMessage::HEARTBEAT(_)) && self.vehicles[i].link.is_ours(h) {
+            let (v, mut cx) = self.split_vehicle(i);
+            startup::on_heartbeat(v, &mut cx);
+        }
+        for e in events.drain(..) {
+            self.on_link_event(i, e);
+        }
+        self.link_events = events;
+        self.rearm_command(i);
+    }
+
+    /// The resend timer follows the link's command in flight (an IN_PROGRESS answer moves it).
+    fn rearm_command(&mut self, i: usize) {
+        match self.vehicles[i].link.next_deadline() {
+            Some(d) => self.timers.set(Timer::Command(i), d),
+            None => self.timers.clear(Timer::Command(i)),
+        }
+    }
+
+    fn on_link_event(&mut self, i: usize, e: LinkEvent) {
+        let sys = self.vehicles[i].sys();
+        let land = self.landing();
+        match e {
+            LinkEvent::FirstHeartbeat(flavour) => self.out.event(Event::Heard {
+                system_id: sys,
+                flavour,
+            }),
+            LinkEvent::ModeChanged(m) => {
+                let name = self.vehicles[i].mode_name(m);
+                self.out.event(Event::ModeChanged {
+                    system_id: sys,
+                    mode: name.clone(),
+                });
+                if self.vehicles[i].state.controlled() && m != Some(Mode::Offboard) {
+                    let f = self.vehicles[i].flavour();
+                    let why = format!("left {} (now {name})", Mode::Offboard.name(f));
+                    self.lost_control(i, why);
+                }
+                let (v, mut cx) = self.split_vehicle(i);
+                ending::on_mode(v, &mut cx, land);
+            }
+            LinkEvent::ArmedChanged(armed) => {
+                self.out.event(Event::ArmedChanged {
+                    system_id: sys,
+                    armed,
+                });
+                if armed {
+                    let (v, mut cx) = self.split_vehicle(i);
+                    startup::on_armed(v, &mut cx);
+                } else if self.vehicles[i].state.controlled() {
+                    self.lost_control(i, "disarmed".into());
+                } else {
+                    let (v, mut cx) = self.split_vehicle(i);
+                    ending::check_landed(v, &mut cx);
+                }
+            }
+            LinkEvent::StatusText(text) => self.out.event(Event::StatusText {
+                system_id: sys,
+                text,
+            }),
+            LinkEvent::Telemetry => self.on_telemetry(i),
+            LinkEvent::CommandDone(cmd, outcome) => {
+                let (v, mut cx) = self.split_vehicle(i);
+                let r = match v.state {
+                    State::Hold { .. } | State::Land => {
+                        ending::on_command_done(v, &mut cx, cmd, outcome, land);
+                        Ok(())
+                    }
+                    _ => startup::on_command_done(v, &mut cx, cmd, outcome),
+                };
+                self.check(r);
+            }
+        }
+        self.check_end();
+    }
+
+    fn on_telemetry(&mut self, i: usize) {
+        match self.vehicles[i].state {
+            State::Formation => {
+                if self.phase == Phase::Formation && self.formation.all_fresh(&self.vehicles) {
+                    self.formation_step();
+                }
+            }
+            // Ending: keep answering with zero velocity until the hold or the landing is
+            // confirmed. The hold modes ignore it; a lock-stepped SITL need not wait for us.
+            State::Hold { .. } | State::Land => {
+                let (v, mut cx) = self.split_vehicle(i);
+                v.send_hold(&mut cx, 0.0);
+            }
+            _ => {
+                let (v, mut cx) = self.split_vehicle(i);
+                let r = startup::on_telemetry(v, &mut cx);
+                self.check(r);
+                self.maybe_start_formation(false);
+            }
+        }
+    }
+
+    /// A start-up step failed: the whole flight fails.
+    fn check(&mut self, r: Result<(), Fail>) {
+        if let Err(why) = r {
+            self.fail(why);
+        }
+    }
+
+    pub(super) fn fail(&mut self, why: String) {
+        if matches!(self.phase, Phase::Ending | Phase::Finished) {
+            return;
+        }
+        self.out.event(Event::Failed(why.clone()));
+        self.finish(Outcome::Failed(why));
+    }
+
+    /// A controlled vehicle left our control (failsafe, pilot, disarm) or went silent.
+    fn lost_control(&mut self, i: usize, why: String) {
+        if self.phase == Phase::Formation && self.vehicles[i].state == State::Formation {
+            self.vehicle_out(i, why);
+        } else if self.phase == Phase::Startup {
+            let sys = self.vehicles[i].sys();
+            self.fail(format!("system {sys} {why} before the formation started"));
+        }
+    }
+
+    fn on_timer(&mut self, t: Timer) {
+        let now = self.now;
+        match t {
+            Timer::GcsHeartbeat => {
+                if self.phase == Phase::Finished {
+                    return;
+                }
+                let hb = gcs_heartbeat();
+                for i in 0..self.vehicles.len() {
+                    if self.vehicles[i].state != State::Out {
+                        self.out.send(now, i, &hb, false);
+                    }
+                }
+                self.timers.set(Timer::GcsHeartbeat, now + HEARTBEAT_PERIOD);
+            }
+            Timer::Connect => self.connect_deadline(),
+            Timer::FormationStart => self.maybe_start_formation(true),
+            Timer::Step => {
+                if self.phase == Phase::Formation {
+                    self.formation_step();
+                }
+            }
+            Timer::End => self.end_deadline(),
+            Timer::Command(i) => {
+                let mut events = std::mem::take(&mut self.link_events);
+                events.clear();
+                if let Some(msg) = self.vehicles[i].link.poll_command(now, &mut events) {
+                    self.out.send(now, i, &msg, false);
+                }
+                self.rearm_command(i);
+                for e in events.drain(..) {
+                    self.on_link_event(i, e);
+                }
+                self.link_events = events;
+            }
+            Timer::Phase(i) | Timer::Retry(i) => {
+                let (v, mut cx) = self.split_vehicle(i);
+                let r = startup::on_timer(v, &mut cx, t);
+                self.check(r);
+                self.maybe_start_formation(false);
+            }
+            Timer::Liveness(i) => self.liveness(i),
+        }
+    }
+
+    /// A vehicle not heard for the liveness timeout is lost.
+    fn liveness(&mut self, i: usize) {
+        let now = self.now;
+        let v = &self.vehicles[i];
+        if v.link.alive(now, self.lim.hb_timeout) {
+            if let Some(t) = v.link.last_heard {
+                self.timers.set(
+                    Timer::Liveness(i),
+                    t + self.lim.hb_timeout + Duration::from_nanos(1),
+                );
+            }
+            return;
+        }
+        let why = format!(
+            "lost (nothing heard for {} s)",
+            self.lim.hb_timeout.as_secs_f64()
+        );
+        match v.state {
+            State::Hold { .. } | State::Land => {
+                self.out.event(Event::EndCommandFailed {
+                    system_id: v.sys(),
+                    what: why,
+                });
+                self.vehicles[i].state = State::Done;
+                self.check_end();
+            }
+            s if s.controlled() => self.lost_control(i, why),
+            _ => {}
+        }
+    }
+
+    fn connect_deadline(&mut self) {
+        if self.phase != Phase::Startup {
+            return;
+        }
+        let missing: Vec<String> = self
+            .vehicles
+            .iter()
+            .filter(|v| v.state.connecting())
+            .map(|v| {
+                let what = if v.link.last_heartbeat.is_none() {
+                    "no heartbeat"
+                } else {
+                    "no position"
+                };
+                format!("system {} at {} ({what})", v.sys(), v.spec.endpoint)
+            })
+            .collect();
+        if !missing.is_empty() {
+            self.fail(format!("timed out waiting for {}", missing.join(", ")));
+        }
+    }
+
+    /// Whether vehicles land at the end of this flight.
+    fn landing(&self) -> bool {
+        self.lim.land
+            && matches!(
+                self.outcome,
+                Some(Outcome::Reached | Outcome::VehicleLost(_))
+            )
+    }
+
+    /// The flight is over: every vehicle is sent to its hold mode.
+    pub(super) fn finish(&mut self, outcome: Outcome) {
+        if self.outcome.is_none() {
+            self.outcome = Some(outcome);
+        }
+        if matches!(self.phase, Phase::Ending | Phase::Finished) {
+            return;
+        }
+        self.phase = Phase::Ending;
+        self.timers.clear(Timer::Step);
+        self.timers.clear(Timer::FormationStart);
+        self.timers.set(Timer::End, self.now + self.lim.end);
+        let land = self.landing();
+        for i in 0..self.vehicles.len() {
+            for t in [Timer::Phase(i), Timer::Retry(i)] {
+                self.timers.clear(t);
+            }
+            let (v, mut cx) = self.split_vehicle(i);
+            ending::begin_hold(v, &mut cx, land);
+        }
+        self.check_end();
+    }
+
+    /// Finished once every vehicle confirmed its final mode.
+    fn check_end(&mut self) {
+        if self.phase == Phase::Ending
+            && self
+                .vehicles
+                .iter()
+                .all(|v| matches!(v.state, State::Done | State::Out))
+        {
+            self.finished();
+        }
+    }
+
+    fn end_deadline(&mut self) {
+        if self.phase != Phase::Ending {
+            return;
+        }
+        let unconfirmed: Vec<u8> = self
+            .vehicles
+            .iter()
+            .filter(|v| !matches!(v.state, State::Done | State::Out))
+            .map(|v| v.sys())
+            .collect();
+        if !unconfirmed.is_empty() {
+            self.out.event(Event::Unconfirmed {
+                system_ids: unconfirmed,
+            });
+        }
+        self.finished();
+    }
+
+    fn finished(&mut self) {
+        self.phase = Phase::Finished;
+        self.timers = Timers::new();
+        let outcome = self
+            .outcome
+            .clone()
+            .unwrap_or(Outcome::Failed("ended without outcome".into()));
+        self.out.event(Event::Finished(outcome));
+    }
+}

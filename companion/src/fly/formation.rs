@@ -1,0 +1,218 @@
+//! The formation phase: when every vehicle is ready, the behaviour stack runs on the vehicles'
+//! telemetry, one step per complete set of samples, and the V re-forms when one is lost.
+
+use super::ending;
+use super::event::{Event, Outcome};
+use super::flight::{FlightCore, Phase};
+use super::spec::STEP_GRACE;
+use super::vehicle::{State, Timer, Vehicle};
+use crate::stepper::StepEnd;
+use proto::autopilot::Mode;
+use proto::controller::{Command, UavState};
+use proto::scenario::OnVehicleLost;
+use proto::vshape::leader_index;
+use proto::{Vec2, geom};
+use std::time::Duration;
+
+pub struct Formation {
+    /// Formation slot -> vehicle index.
+    slots: Vec<usize>,
+    start: Duration,
+    /// When every vehicle became ready.
+    ready_since: Option<Duration>,
+    last_commands: Vec<Command>,
+    commands: Vec<Command>,
+}
+
+impl Formation {
+    pub fn new(n: usize) -> Self {
+        Self {
+            slots: (0..n).collect(),
+            start: Duration::ZERO,
+            ready_since: None,
+            last_commands: Vec::new(),
+            commands: Vec::new(),
+        }
+    }
+
+    pub fn slots(&self) -> &[usize] {
+        &self.slots
+    }
+
+    /// Every awaited vehicle of the formation has telemetry newer than the last step used.
+    pub fn all_fresh(&self, vehicles: &[Vehicle]) -> bool {
+        self.slots.iter().any(|&k| vehicles[k].has_new_telemetry())
+            && self
+                .slots
+                .iter()
+                .all(|&k| !vehicles[k].awaited || vehicles[k].has_new_telemetry())
+    }
+}
+
+impl FlightCore {
+    /// Starts the formation once every vehicle is ready: at once when their latest samples
+    /// carry one time (vehicles on one clock, as the bundled SITL's), so the first step sees
+    /// the whole formation at one instant; otherwise after at most two control periods
+    /// (`forced`, from the timer).
+    pub(super) fn maybe_start_formation(&mut self, forced: bool) {
+        if self.phase != Phase::Startup || !self.vehicles.iter().all(|v| v.state == State::Ready) {
+            return;
+        }
+        let now = self.now;
+        let since = *self.formation.ready_since.get_or_insert(now);
+        let first = self.vehicles[0].link.telemetry.map(|t| t.time_boot_ms);
+        let aligned = first.is_some()
+            && self
+                .vehicles
+                .iter()
+                .all(|v| v.link.telemetry.map(|t| t.time_boot_ms) == first);
+        if !aligned && !forced {
+            self.timers
+                .set_earliest(Timer::FormationStart, since + self.lim.dt * 2);
+            return;
+        }
+        self.timers.clear(Timer::FormationStart);
+        self.phase = Phase::Formation;
+        self.formation.start = now;
+        for v in &mut self.vehicles {
+            v.state = State::Formation;
+            v.u = Vec2::zeros();
+            v.heading = 0.0;
+            // The first step waits for a sample from every vehicle newer than these.
+            v.used = v.link.telemetry.map(|t| t.serial);
+        }
+        self.timers
+            .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
+        self.out.event(Event::FormationStarted {
+            vehicles: self.vehicles.len(),
+        });
+    }
+
+    /// One control step from the latest telemetry of every slot.
+    pub(super) fn formation_step(&mut self) {
+        if self.formation.slots.is_empty() {
+            return;
+        }
+        let now = self.now;
+        let mut states: Vec<UavState> = self
+            .formation
+            .slots
+            .iter()
+            .map(|&k| {
+                let v = &self.vehicles[k];
+                UavState {
+                    p: v.position_at(now).unwrap_or(v.spec.origin),
+                    v: v.u,
+                    heading: v.heading,
+                }
+            })
+            .collect();
+        self.out.event(Event::Sample {
+            step: self.stepper.step_index(),
+            t: (now - self.formation.start).as_secs_f64(),
+            vehicles: self.formation.slots.clone(),
+            states: states.clone(),
+            commands: std::mem::take(&mut self.formation.last_commands),
+        });
+        let mut commands = std::mem::take(&mut self.formation.commands);
+        match self.stepper.step(&mut states, &mut commands) {
+            Err(StepEnd::Reached) => {
+                let leader = self.formation.slots[leader_index(states.len())];
+                self.out.event(Event::LeaderAtGoal {
+                    system_id: self.vehicles[leader].sys(),
+                    step: self.stepper.step_index(),
+                });
+                self.finish(Outcome::Reached);
+            }
+            Err(StepEnd::StepLimit) => {
+                self.out.event(Event::StepLimit {
+                    steps: self.stepper.step_index(),
+                });
+                self.finish(Outcome::StepLimit);
+            }
+            Ok(()) => {
+                for (slot, next) in states.iter().enumerate() {
+                    let k = self.formation.slots[slot];
+                    self.send_formation_setpoint(k, next, commands[slot].u);
+                }
+                self.timers
+                    .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
+            }
+        }
+        self.formation.last_commands = std::mem::replace(&mut self.formation.commands, commands);
+    }
+
+    /// Sends vehicle `k` its command `u` if its telemetry is fresh; a stale vehicle gets
+    /// nothing, so its autopilot's own failsafe acts. `next` is its state after the step.
+    fn send_formation_setpoint(&mut self, k: usize, next: &UavState, u: Vec2) {
+        let now = self.now;
+        let max_age = self.lim.max_age;
+        let v = &mut self.vehicles[k];
+        v.awaited = v.has_new_telemetry();
+        v.used = v.link.telemetry.map(|t| t.serial);
+        if v.link.fresh_telemetry(now, max_age).is_none() {
+            v.u = Vec2::zeros();
+            return;
+        }
+        let yaw = self
+            .lim
+            .yaw
+            .then(|| geom::heading_of(u).unwrap_or(self.vehicles[k].heading));
+        let (v, mut cx) = self.split_vehicle(k);
+        let vz = v.altitude_hold(cx.lim);
+        v.send_setpoint(&mut cx, u, vz, yaw, true);
+        v.u = next.v;
+        v.heading = next.heading;
+    }
+
+    /// Vehicle `i` leaves the formation; the policy decides what the others do.
+    pub(super) fn vehicle_out(&mut self, i: usize, why: String) {
+        if matches!(self.vehicles[i].state, State::Out | State::Done) {
+            return;
+        }
+        let sys = self.vehicles[i].sys();
+        self.out.event(Event::Left {
+            system_id: sys,
+            why: why.clone(),
+        });
+        // Still ours (armed in OFFBOARD/GUIDED, heard lately): stop it in its hold mode rather
+        // than leave it flying its last set-point.
+        let v = &self.vehicles[i];
+        if v.link.mode == Some(Mode::Offboard)
+            && v.link.armed
+            && v.link.alive(self.now, self.lim.hb_timeout)
+        {
+            let (v, mut cx) = self.split_vehicle(i);
+            ending::hold(v, &mut cx, false);
+        } else {
+            self.vehicles[i].state = State::Out;
+        }
+        if self.phase != Phase::Formation {
+            return;
+        }
+        self.formation.slots.retain(|&k| k != i);
+        let n = self.formation.slots.len();
+        match self.lim.on_lost {
+            OnVehicleLost::Reform if n >= 2 => {
+                let leader = self.vehicles[self.formation.slots[leader_index(n)]].sys();
+                // Followers keep their last command; the new V is anchored on the new leader.
+                self.out.event(Event::Reformed {
+                    vehicles: n,
+                    leader,
+                });
+            }
+            OnVehicleLost::Reform => self.finish(Outcome::VehicleLost(format!(
+                "system {sys} {why}; fewer than 2 vehicles left"
+            ))),
+            OnVehicleLost::HoldAll => self.finish(Outcome::VehicleLost(format!(
+                "system {sys} {why}; all vehicles hold"
+            ))),
+            OnVehicleLost::LandAll => {
+                self.lim.land = true;
+                self.finish(Outcome::VehicleLost(format!(
+                    "system {sys} {why}; all vehicles land"
+                )));
+            }
+        }
+    }
+}

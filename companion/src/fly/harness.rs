@@ -1,0 +1,162 @@
+//! A flight in memory: the flight core wired to the bundled SITL's pure fleet (with its seeded
+//! link faults) on one virtual clock, no sockets and no wall clock in the loop.
+//!
+//! Datagrams pass between the two at the virtual time they are sent (the fleet's fault pipes
+//! add loss, latency, jitter, duplication and reordering in that time), and time jumps to the
+//! earlier of the two deadlines. A run is a function of the scenario, the seed and the options:
+//! the same bytes every time, as fast as the host computes, whatever else the machine does.
+
+use super::driver::{FlyOptions, FlyReport, port_map};
+use super::flight::{CoreOptions, FlightCore};
+use super::outbox::Output;
+use super::record::FlightRecord;
+use super::spec::VehicleSpec;
+use anyhow::{Context, Result, bail};
+use proto::autopilot::system_id;
+use proto::endpoint::Endpoint;
+use sitl_sim::fleet::{Fleet, Route};
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::time::{Duration, Instant};
+
+/// A virtual flight that has not finished after this much flight time is stopped.
+const TIME_LIMIT: Duration = Duration::from_secs(24 * 3600);
+/// Where the in-memory vehicles "listen": addresses that never touch a socket.
+const BASE_PORT: u16 = 40_000;
+
+fn address(i: usize, shared: bool) -> SocketAddr {
+    let port = if shared {
+        BASE_PORT
+    } else {
+        BASE_PORT + 1 + i as u16
+    };
+    SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), port)
+}
+
+/// Which way a datagram goes, for a [`Tap`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    ToVehicle,
+    FromVehicle,
+}
+
+/// Sees every datagram (flight time, direction, vehicle index, bytes) and returns whether it
+/// passes: how tests cut one stream of one vehicle, or forge and corrupt traffic.
+pub type Tap<'a> = dyn FnMut(Duration, Direction, usize, &[u8]) -> bool + 'a;
+
+/// Flies `opts` (which must name the bundled SITL) in memory.
+pub fn fly_in_memory(opts: &FlyOptions) -> Result<FlyReport> {
+    fly_in_memory_with(opts, &mut |_, _, _, _| true, None)
+}
+
+/// Like [`fly_in_memory`], with every datagram passed through `tap`, and the operator's
+/// Ctrl-C at flight time `interrupt_at`.
+pub fn fly_in_memory_with(
+    opts: &FlyOptions,
+    tap: &mut Tap<'_>,
+    mut interrupt_at: Option<Duration>,
+) -> Result<FlyReport> {
+    let sc = &opts.scenario;
+    let Some(rig) = &opts.sitl else {
+        bail!("an in-memory flight needs the bundled SITL (--sitl)");
+    };
+    let wall = Instant::now();
+    let cfg = sitl_sim::rig::fleet_config(sc, opts.seed, rig).context("the bundled SITL")?;
+    let n = cfg.vehicles.len();
+    let shared = rig.shared_port;
+    let specs: Vec<VehicleSpec> = cfg
+        .origins
+        .iter()
+        .enumerate()
+        .map(|(i, &origin)| VehicleSpec {
+            system_id: system_id(i),
+            origin,
+            flavour: opts.flavour,
+            endpoint: Endpoint::UdpOut(address(i, shared)),
+        })
+        .collect();
+    let mut fleet = Fleet::new(cfg);
+    let mut core = FlightCore::new(
+        sc,
+        specs.clone(),
+        CoreOptions {
+            land: opts.land,
+            tlog_epoch_us: Some(super::driver::unix_us()),
+        },
+    )?;
+    let map = port_map(&specs, |_| "memory".into());
+    let mut rec = FlightRecord::create(sc, &opts.out, n)?;
+    let route_of = |to: SocketAddr| -> Option<Route> {
+        if shared {
+            return Some(Route::Shared);
+        }
+        let k = usize::from(to.port().checked_sub(BASE_PORT + 1)?);
+        (k < n).then_some(Route::Vehicle(k))
+    };
+
+    let mut now = Duration::ZERO;
+    loop {
+        let deadline = loop {
+            match core.poll_output() {
+                Output::Transmit(t) => match route_of(t.to) {
+                    Some(r) => {
+                        if tap(now, Direction::ToVehicle, t.vehicle, &t.bytes) {
+                            fleet.on_datagram(r, &t.bytes, |_| {})
+                        }
+                    }
+                    None => tracing::debug!(to = %t.to, "no simulated vehicle there"),
+                },
+                Output::Event(e) => rec.on_event(e)?,
+                Output::Timeout(d) => break d,
+            }
+        };
+        rec.flush_tlog(&mut core)?;
+        if rec.outcome().is_some() {
+            break;
+        }
+        // What the fleet has for `now` (its answers to what it was just given, too).
+        fleet.advance(now);
+        let mut delivered = false;
+        while let Some((i, bytes)) = fleet.poll_transmit() {
+            delivered = true;
+            if tap(now, Direction::FromVehicle, i, &bytes) {
+                let from = address(i, shared);
+                core.handle_datagram(now, core.link_of(i), from, &bytes);
+            }
+        }
+        if delivered {
+            continue;
+        }
+        if deadline <= now {
+            core.handle_timeout(now);
+            continue;
+        }
+        if let Some(t) = interrupt_at.filter(|&t| t <= now) {
+            core.interrupt(t.max(now));
+            interrupt_at = None;
+            continue;
+        }
+        let mut next = deadline.min(fleet.poll_timeout());
+        if let Some(t) = interrupt_at {
+            next = next.min(t);
+        }
+        if next > TIME_LIMIT {
+            bail!("the in-memory flight did not finish within {TIME_LIMIT:?} of flight time");
+        }
+        // The fleet may report a deadline it has just served; time still moves on.
+        now = next.max(now + Duration::from_nanos(1));
+    }
+    let (outcome, summary, events) = rec.finish(
+        &mut core,
+        sc,
+        opts.seed,
+        "virtual",
+        wall.elapsed().as_secs_f64(),
+    )?;
+    Ok(FlyReport {
+        outcome,
+        summary,
+        sitl: Some(fleet.summary()),
+        port_map: map,
+        events,
+    })
+}

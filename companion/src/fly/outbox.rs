@@ -1,0 +1,114 @@
+//! Everything the flight core hands out, in order: datagrams, events and the next deadline;
+//! plus the flight's own record of its traffic (the .tlog bytes and per-vehicle send times),
+//! kept in memory for the driver to write.
+
+use super::event::Event;
+use super::routing::Routing;
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use proto::wire;
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+/// Our MAVLink identity: a GCS-type companion both autopilots accept.
+pub const OUR_SYSTEM_ID: u32 = 255;
+pub const OUR_COMPONENT_ID: u8 = 190;
+
+/// One datagram to send.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transmit {
+    /// The link (socket) to send it from: an index into `FlightCore::endpoints`.
+    pub link: usize,
+    pub to: SocketAddr,
+    pub bytes: Vec<u8>,
+    pub vehicle: usize,
+    /// A formation set-point (for the telemetry-to-set-point latency).
+    pub setpoint: bool,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Output {
+    Transmit(Transmit),
+    Event(Event),
+    /// Nothing more to hand out: call `handle_timeout` at this time (or on a datagram before).
+    /// `Duration::MAX` when no timer is armed.
+    Timeout(Duration),
+}
+
+/// A .tlog in memory: each frame after an 8-byte big-endian microsecond timestamp.
+#[derive(Clone, Debug, Default)]
+pub struct TlogBuffer {
+    /// Unix time (us) of the flight clock's zero.
+    epoch_us: u64,
+    pub bytes: Vec<u8>,
+    pub frames: u64,
+}
+
+impl TlogBuffer {
+    pub fn new(epoch_us: u64) -> Self {
+        Self {
+            epoch_us,
+            ..Self::default()
+        }
+    }
+
+    /// Records one frame at flight time `t`: stamped on the flight's own clock, so a sped-up
+    /// or lock-stepped flight replays at the pace it was flown.
+    pub fn record(&mut self, t: Duration, frame: &[u8]) {
+        let us = self.epoch_us.saturating_add(t.as_micros() as u64);
+        self.bytes.extend_from_slice(&us.to_be_bytes());
+        self.bytes.extend_from_slice(frame);
+        self.frames += 1;
+    }
+}
+
+/// The core's way out: routing, the output queue and the traffic record.
+pub struct Outbox {
+    pub routing: Routing,
+    pub queue: VecDeque<Output>,
+    pub tlog: Option<TlogBuffer>,
+    /// Flight-clock times of each vehicle's formation set-points.
+    pub setpoint_times: Vec<Vec<Duration>>,
+}
+
+impl Outbox {
+    pub fn new(routing: Routing, vehicles: usize, tlog: Option<TlogBuffer>) -> Self {
+        Self {
+            routing,
+            queue: VecDeque::new(),
+            tlog,
+            setpoint_times: vec![Vec::new(); vehicles],
+        }
+    }
+
+    pub fn event(&mut self, e: Event) {
+        self.queue.push_back(Output::Event(e));
+    }
+
+    /// Frames `msg` for vehicle `i` and queues it; `setpoint` marks a formation set-point.
+    pub fn send(&mut self, now: Duration, i: usize, msg: &MavMessage, setpoint: bool) {
+        let Some((link, to, sequence)) = self.routing.address(i) else {
+            return;
+        };
+        let header = MavHeader {
+            system_id: OUR_SYSTEM_ID,
+            component_id: OUR_COMPONENT_ID,
+            sequence,
+        };
+        let bytes = wire::frame(header, msg);
+        if let Some(t) = &mut self.tlog {
+            t.record(now, &bytes);
+        }
+        if setpoint {
+            self.setpoint_times[i].push(now);
+        }
+        self.queue.push_back(Output::Transmit(Transmit {
+            link,
+            to,
+            bytes,
+            vehicle: i,
+            setpoint,
+        }));
+    }
+}

@@ -1,0 +1,127 @@
+//! From "heard nothing" to "holding at formation height", per vehicle: the connection steps
+//! every autopilot shares, then each flavour's own sequence (`px4`, `ardupilot`).
+
+pub mod ardupilot;
+mod arm;
+pub mod px4;
+
+use super::event::Event;
+use super::spec::Limits;
+use super::vehicle::{Connect, Cx, Fail, State, Timer, Vehicle};
+use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
+use proto::autopilot::Flavour;
+use proto::link::CommandOutcome;
+
+/// LOCAL_POSITION_NED's message id, for SET_MESSAGE_INTERVAL.
+const LOCAL_POSITION_NED_ID: f32 = 32.0;
+
+/// A heartbeat arrived: once the flavour is known, ask for telemetry at the control rate
+/// (ArduPilot streams nothing unasked; PX4 defaults to 30 Hz).
+pub fn on_heartbeat(v: &mut Vehicle, cx: &mut Cx) {
+    if v.state == State::Connect(Connect::Heartbeat) && v.link.flavour.is_some() {
+        v.state = State::Connect(Connect::Telemetry);
+        let interval_us = cx.lim.dt.as_micros() as f32;
+        v.command(
+            cx,
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [LOCAL_POSITION_NED_ID, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+    }
+}
+
+/// The first position: the flavour's own sequence begins.
+fn begin(v: &mut Vehicle, cx: &mut Cx) -> Result<(), Fail> {
+    match v.flavour() {
+        Flavour::Px4 => {
+            px4::begin(v, cx);
+            Ok(())
+        }
+        Flavour::ArduPilot => ardupilot::begin(v, cx),
+    }
+}
+
+pub fn on_telemetry(v: &mut Vehicle, cx: &mut Cx) -> Result<(), Fail> {
+    match v.state {
+        State::Connect(Connect::Position) => begin(v, cx)?,
+        State::Px4(s) => px4::on_telemetry(v, cx, s),
+        State::ArduPilot(s) => ardupilot::on_telemetry(v, cx, s),
+        State::Ready => v.send_hold(cx, v.altitude_hold(cx.lim)),
+        _ => {}
+    }
+    Ok(())
+}
+
+pub fn on_armed(v: &mut Vehicle, cx: &mut Cx) {
+    match v.state {
+        State::Px4(s) => px4::on_armed(v, cx, s),
+        State::ArduPilot(s) => ardupilot::on_armed(v, cx, s),
+        _ => {}
+    }
+}
+
+pub fn on_command_done(
+    v: &mut Vehicle,
+    cx: &mut Cx,
+    cmd: MavCmd,
+    outcome: CommandOutcome,
+) -> Result<(), Fail> {
+    let r = match outcome {
+        CommandOutcome::Answered(r) => r,
+        CommandOutcome::Unanswered => {
+            return Err(format!("system {}: no COMMAND_ACK for {cmd:?}", v.sys()));
+        }
+    };
+    match v.state {
+        State::Connect(Connect::Telemetry) if cmd == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+            if r != MavResult::MAV_RESULT_ACCEPTED {
+                return Err(format!(
+                    "system {}: SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED answered {r:?}",
+                    v.sys()
+                ));
+            }
+            v.state = State::Connect(Connect::Position);
+            if v.link.telemetry.is_some() {
+                begin(v, cx)?;
+            }
+        }
+        State::Px4(s) => px4::on_answer(v, cx, s, cmd, r)?,
+        State::ArduPilot(s) => ardupilot::on_answer(v, cx, s, cmd, r)?,
+        _ => {}
+    }
+    Ok(())
+}
+
+pub fn on_timer(v: &mut Vehicle, cx: &mut Cx, t: Timer) -> Result<(), Fail> {
+    match v.state {
+        State::Px4(s) => px4::on_timer(v, cx, s, t),
+        State::ArduPilot(s) => ardupilot::on_timer(v, cx, s, t),
+        _ => Ok(()),
+    }
+}
+
+/// Within the tolerance of the formation height, or above it.
+fn at_height(v: &Vehicle, lim: &Limits) -> bool {
+    v.altitude()
+        .is_some_and(|a| (a - lim.altitude).abs() <= lim.tol || a >= lim.altitude)
+}
+
+/// At height: hold for `settle_s` before counting as ready.
+fn settle(v: &mut Vehicle, cx: &mut Cx) {
+    cx.timers.set(Timer::Phase(cx.i), cx.now + cx.lim.settle);
+    cx.out.event(Event::AtHeight {
+        system_id: v.sys(),
+        altitude: v.altitude().unwrap_or(f64::NAN),
+    });
+}
+
+fn climb_timeout(v: &Vehicle, cx: &Cx) -> Fail {
+    let alt = v
+        .altitude()
+        .map_or("no position".to_owned(), |a| format!("at {a:.2} m"));
+    format!(
+        "system {}: did not reach {} m in {} s ({alt})",
+        v.sys(),
+        cx.lim.altitude,
+        cx.lim.climb.as_secs_f64()
+    )
+}
