@@ -9,12 +9,26 @@ pub fn repo_path(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+pub mod autopilots;
 pub mod flights;
 pub mod sitl_client;
 
+/// Set (to 1) where every test dependency must be present, as in CI: a test that would skip
+/// fails instead, so a missing dependency never passes as a green test.
+pub const REQUIRE_ENV: &str = "VSHAPE_REQUIRE";
+
+/// A test cannot run here because `why`: one line on stderr, or a failure under
+/// [`REQUIRE_ENV`].
+pub fn require(why: &str) {
+    if std::env::var(REQUIRE_ENV).is_ok_and(|v| v == "1") {
+        panic!("{why} (and {REQUIRE_ENV}=1 says it must be here)");
+    }
+    eprintln!("SKIPPED: {why}");
+}
+
 /// A Python virtual environment under the build directory with `packages` installed, created
-/// on first use. `None` (after saying why) when the package registry cannot be reached, so a
-/// test that needs it skips there and only there; any other failure panics.
+/// on first use. `None` (after saying why, see [`require`]) when the package registry cannot
+/// be reached, so a test that needs it skips there and only there; any other failure panics.
 /// `base` is the test's `CARGO_TARGET_TMPDIR`.
 pub fn python_venv(base: &str, name: &str, packages: &[&str]) -> Option<PathBuf> {
     use std::process::Command;
@@ -48,9 +62,10 @@ pub fn python_venv(base: &str, name: &str, packages: &[&str]) -> Option<PathBuf>
         .iter()
         .any(|s| err.contains(s));
         if unreachable {
-            eprintln!(
-                "SKIPPED: the Python package registry is unreachable, cannot install {packages:?}:\n{err}"
-            );
+            let first = err.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+            require(&format!(
+                "the Python package registry is unreachable, cannot install {packages:?}: {first}"
+            ));
             return None;
         }
         panic!("pip install {packages:?} failed:\n{err}");

@@ -20,6 +20,9 @@ pub enum StepEnd {
 /// The behaviour stack with the run's goal, limits and update order.
 pub struct Stepper {
     controller: Controller,
+    /// The scenario's obstacles.
+    base: World,
+    /// What the behaviour stack sees: the scenario's obstacles and the moving ones.
     world: World,
     goal: Vec2,
     tolerance: f64,
@@ -33,6 +36,7 @@ impl Stepper {
     pub fn new(scenario: &Scenario) -> Self {
         Self {
             controller: Controller::new(scenario.params),
+            base: scenario.world.clone(),
             world: scenario.world.clone(),
             goal: scenario.goal,
             tolerance: scenario.run.goal_tolerance,
@@ -56,9 +60,19 @@ impl Stepper {
         &self.world
     }
 
-    /// The world the behaviour stack sees (a flight adds the vehicles it lost as obstacles).
-    pub fn world_mut(&mut self) -> &mut World {
-        &mut self.world
+    /// Adds circles of `radius` at `centers` to the scenario's obstacles for the next steps
+    /// (a flight's lost vehicles, which may still be in the air or falling); replaces the
+    /// previous set.
+    pub fn set_moving_obstacles(&mut self, centers: &[Vec2], radius: f64) {
+        if centers.is_empty() && self.world.obstacles.len() == self.base.obstacles.len() {
+            return;
+        }
+        self.world.obstacles.truncate(self.base.obstacles.len());
+        self.world.obstacles.extend(
+            centers
+                .iter()
+                .map(|&center| proto::Obstacle::Circle { center, radius }),
+        );
     }
 
     pub fn leader_at_goal(&self, states: &[UavState]) -> bool {
@@ -76,12 +90,27 @@ impl Stepper {
         states: &mut [UavState],
         commands: &mut Vec<Command>,
     ) -> Result<(), StepEnd> {
+        if let Some(end) = self.end(states) {
+            return Err(end);
+        }
+        self.advance(states, commands);
+        Ok(())
+    }
+
+    /// Whether a run with these states is over: the goal check, then the step limit.
+    pub fn end(&self, states: &[UavState]) -> Option<StepEnd> {
         if self.leader_at_goal(states) {
-            return Err(StepEnd::Reached);
+            Some(StepEnd::Reached)
+        } else if self.step >= self.max_steps {
+            Some(StepEnd::StepLimit)
+        } else {
+            None
         }
-        if self.step >= self.max_steps {
-            return Err(StepEnd::StepLimit);
-        }
+    }
+
+    /// The commands and eq. 1 of [`Stepper::step`], without its end checks: for a flight whose
+    /// goal check looks at the measured formation while the stack runs on a reference one.
+    pub fn advance(&mut self, states: &mut [UavState], commands: &mut Vec<Command>) {
         match self.order {
             UpdateOrder::Synchronous => {
                 self.controller
@@ -100,6 +129,5 @@ impl Stepper {
             }
         }
         self.step += 1;
-        Ok(())
     }
 }

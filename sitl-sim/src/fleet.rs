@@ -2,12 +2,15 @@
 //! the driver hands in datagrams and sim times and takes datagrams out.
 
 use crate::faults::{FaultPipe, FaultSpec, FaultStats};
+use crate::monitor::Monitor;
+pub use crate::monitor::{CollisionEvent, CollisionKind};
+use crate::unknown::{COMMAND_ACK_ID, unknown_commands};
 use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
 use crate::wire::{self, WireStats};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
 use mavlink::{MavHeader, Message};
 use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
-use proto::{Vec2, World, v2};
+use proto::{Vec2, World};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -25,28 +28,6 @@ pub enum Route {
     /// On the shared port: frames go to the vehicle their target system names; frames
     /// without a target (heartbeats) go to every vehicle.
     Shared,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum CollisionKind {
-    /// A vehicle inside an obstacle.
-    Obstacle { vehicle: usize },
-    /// Two vehicles closer than r_a.
-    Pair { a: usize, b: usize },
-}
-
-/// One collision, from the sample it began to the sample it ended.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct CollisionEvent {
-    #[serde(flatten)]
-    pub kind: CollisionKind,
-    /// Sim time (s) of the first colliding sample.
-    pub start_s: f64,
-    /// Sim time (s) of the last colliding sample (equal to start for a one-sample touch).
-    pub end_s: f64,
-    /// Smallest pair distance (pairs) or most negative clearance (obstacles) seen, in m.
-    pub worst_m: f64,
 }
 
 /// Per-vehicle counters.
@@ -111,16 +92,6 @@ struct Member {
     frames_for_others: u64,
 }
 
-#[derive(Debug, Default)]
-struct Monitor {
-    events: Vec<CollisionEvent>,
-    /// Index into `events` of the ongoing event per pair (row-major a < b) and per vehicle.
-    open_pairs: rustc_hash::FxHashMap<(usize, usize), usize>,
-    open_obstacles: rustc_hash::FxHashMap<usize, usize>,
-    min_pair: f64,
-    min_clearance: f64,
-}
-
 /// The whole simulated fleet.
 #[derive(Debug)]
 pub struct Fleet {
@@ -183,11 +154,7 @@ impl Fleet {
             r_a: cfg.r_a,
             now: Duration::ZERO,
             next_check: Duration::ZERO,
-            monitor: Monitor {
-                min_pair: f64::INFINITY,
-                min_clearance: f64::INFINITY,
-                ..Default::default()
-            },
+            monitor: Monitor::new(),
             out: VecDeque::new(),
             lockstep_steps: 0,
             unroutable: 0,
@@ -375,7 +342,10 @@ impl Fleet {
             for m in self.members.iter_mut() {
                 m.v.advance_physics(t);
             }
-            self.check_collisions(t);
+            let pos: Vec<[f64; 3]> = (0..self.members.len())
+                .map(|i| self.formation_position(i))
+                .collect();
+            self.monitor.check(t, &pos, &self.world, self.r_a);
             self.next_check += COLLISION_PERIOD;
         }
         let now = self.now;
@@ -483,81 +453,6 @@ impl Fleet {
         self.lockstep_steps += 1;
     }
 
-    fn check_collisions(&mut self, t: Duration) {
-        let ts = t.as_secs_f64();
-        let pos: Vec<[f64; 3]> = (0..self.members.len())
-            .map(|i| self.formation_position(i))
-            .collect();
-        let mon = &mut self.monitor;
-        for (i, p) in pos.iter().enumerate() {
-            let c = if self.world.obstacles.is_empty() {
-                f64::INFINITY
-            } else {
-                self.world.clearance(v2(p[0], p[1]))
-            };
-            mon.min_clearance = mon.min_clearance.min(c);
-            let inside = self.world.inside_any(v2(p[0], p[1]));
-            Self::track(
-                &mut mon.events,
-                &mut mon.open_obstacles,
-                i,
-                inside,
-                CollisionKind::Obstacle { vehicle: i },
-                ts,
-                c.min(0.0),
-            );
-        }
-        for a in 0..pos.len() {
-            for b in a + 1..pos.len() {
-                let d = ((pos[a][0] - pos[b][0]).powi(2)
-                    + (pos[a][1] - pos[b][1]).powi(2)
-                    + (pos[a][2] - pos[b][2]).powi(2))
-                .sqrt();
-                mon.min_pair = mon.min_pair.min(d);
-                Self::track(
-                    &mut mon.events,
-                    &mut mon.open_pairs,
-                    (a, b),
-                    d < self.r_a,
-                    CollisionKind::Pair { a, b },
-                    ts,
-                    d,
-                );
-            }
-        }
-    }
-
-    fn track<K: std::hash::Hash + Eq + Copy>(
-        events: &mut Vec<CollisionEvent>,
-        open: &mut rustc_hash::FxHashMap<K, usize>,
-        key: K,
-        colliding: bool,
-        kind: CollisionKind,
-        ts: f64,
-        worst: f64,
-    ) {
-        match (colliding, open.get(&key).copied()) {
-            (true, Some(e)) => {
-                events[e].end_s = ts;
-                events[e].worst_m = events[e].worst_m.min(worst);
-            }
-            (true, None) => {
-                tracing::warn!(?kind, t = ts, distance = worst, "collision");
-                open.insert(key, events.len());
-                events.push(CollisionEvent {
-                    kind,
-                    start_s: ts,
-                    end_s: ts,
-                    worst_m: worst,
-                });
-            }
-            (false, Some(_)) => {
-                open.remove(&key);
-            }
-            (false, None) => {}
-        }
-    }
-
     pub fn summary(&self) -> Summary {
         let vehicles: Vec<VehicleSummary> = self
             .members
@@ -578,10 +473,10 @@ impl Fleet {
             .collect();
         Summary {
             sim_time_s: self.now.as_secs_f64(),
-            collision_count: self.monitor.events.len(),
-            collisions: self.monitor.events.clone(),
-            min_pair_distance_m: self.monitor.min_pair,
-            min_obstacle_clearance_m: self.monitor.min_clearance,
+            collision_count: self.monitor.events().len(),
+            collisions: self.monitor.events().to_vec(),
+            min_pair_distance_m: self.monitor.min_pair(),
+            min_obstacle_clearance_m: self.monitor.min_clearance(),
             r_a: self.r_a,
             lockstep_steps: self.lockstep_steps,
             lockstep_timeouts: vehicles.iter().map(|v| v.lockstep_timeouts).sum(),
@@ -591,52 +486,12 @@ impl Fleet {
     }
 }
 
-const COMMAND_LONG_ID: u32 = 76;
-const COMMAND_ACK_ID: u32 = 77;
-
-/// (target system, target component, command id) of every CRC-valid MAVLink 2 COMMAND_LONG in
-/// `buf` whose command the dialect cannot decode.
-fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16)> {
-    let mut out = vec![];
-    let mut i = 0;
-    while i + 12 <= buf.len() {
-        if buf[i] != 0xFD {
-            i += 1;
-            continue;
-        }
-        let len = buf[i + 1] as usize;
-        let sig = if buf[i + 2] & 1 != 0 { 13 } else { 0 };
-        let total = 12 + len + sig;
-        if i + total > buf.len() {
-            break;
-        }
-        let f = &buf[i..i + total];
-        let msgid = u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16;
-        let crc = u16::from_le_bytes([f[10 + len], f[11 + len]]);
-        if msgid != COMMAND_LONG_ID
-            || crc != mavlink::calculate_crc(&f[1..10 + len], MavMessage::extra_crc(msgid))
-        {
-            i += 1;
-            continue;
-        }
-        let payload = &f[10..10 + len];
-        if MavMessage::parse(mavlink::MavlinkVersion::V2, msgid, payload).is_err() {
-            // MAVLink 2 trims trailing zeros: extend to the full 33-byte payload.
-            let mut p = [0u8; 33];
-            let n = payload.len().min(33);
-            p[..n].copy_from_slice(&payload[..n]);
-            out.push((p[30], p[31], u16::from_le_bytes([p[28], p[29]])));
-        }
-        i += total;
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd};
     use proto::autopilot::Flavour;
+    use proto::v2;
 
     fn fleet(n: usize, r_a: f64, origins: Vec<Vec2>) -> Fleet {
         Fleet::new(FleetConfig {

@@ -10,10 +10,13 @@
 //!
 //! [`Sim::spawn`] starts everything in-process; see `docs/sitl.md`.
 
+mod config;
 pub mod driver;
 pub mod faults;
 pub mod fleet;
+pub mod monitor;
 pub mod rig;
+mod unknown;
 pub mod vehicle;
 pub mod wire;
 

@@ -11,13 +11,16 @@ use integration_tests::flights::{
 use integration_tests::repo_path;
 use proto::Scenario;
 use proto::autopilot::Flavour;
+use proto::scenario::Setpoints;
 use std::time::Duration;
 
 /// Largest distance between a flight of ideal vehicles and `simulate` of the same scenario and
-/// seed, over every sample, as docs/fly.md gives it: the telemetry's f32 rounding.
-const IDEAL_MATCH_M: f64 = 3.2e-6;
-/// The same for the reference profile's sequential update.
-const REFERENCE_MATCH_M: f64 = 5.2e-6;
+/// seed, over every sample, as docs/fly.md gives it (the telemetry's f32 rounding): with
+/// reference set-points (the default), then with the paper's velocity set-points, for the
+/// default and the reference profile.
+const REFERENCE_SETPOINTS_MATCH_M: f64 = 3.8e-6;
+const VELOCITY_SETPOINTS_MATCH_M: f64 = 3.2e-6;
+const VELOCITY_SETPOINTS_SEQUENTIAL_MATCH_M: f64 = 5.2e-6;
 
 fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64) {
     let mut o = SitlOptions::new(flavour);
@@ -50,25 +53,35 @@ fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64)
     }
 }
 
+fn velocity_setpoints(mut sc: Scenario) -> Scenario {
+    sc.file.mission.setpoints = Setpoints::Velocity;
+    sc
+}
+
 #[test]
 fn px4_flight_of_ideal_vehicles_matches_simulate() {
-    matches_simulate(&narrow_passage(), Flavour::Px4, "ideal-px4", IDEAL_MATCH_M);
+    let sc = narrow_passage();
+    matches_simulate(&sc, Flavour::Px4, "ideal-px4", REFERENCE_SETPOINTS_MATCH_M);
+    let sc = velocity_setpoints(sc);
+    matches_simulate(&sc, Flavour::Px4, "ideal-px4-v", VELOCITY_SETPOINTS_MATCH_M);
 }
 
 #[test]
 fn ardupilot_flight_of_ideal_vehicles_matches_simulate() {
-    matches_simulate(
-        &narrow_passage(),
-        Flavour::ArduPilot,
-        "ideal-ardupilot",
-        IDEAL_MATCH_M,
-    );
+    let sc = narrow_passage();
+    let f = Flavour::ArduPilot;
+    matches_simulate(&sc, f, "ideal-ap", REFERENCE_SETPOINTS_MATCH_M);
+    let sc = velocity_setpoints(sc);
+    matches_simulate(&sc, f, "ideal-ap-v", VELOCITY_SETPOINTS_MATCH_M);
 }
 
 #[test]
 fn the_reference_profile_flies_its_sequential_update() {
     let sc = Scenario::load(&repo_path("configs/reference/narrow-passage.toml")).unwrap();
-    matches_simulate(&sc, Flavour::Px4, "reference", REFERENCE_MATCH_M);
+    matches_simulate(&sc, Flavour::Px4, "reference", REFERENCE_SETPOINTS_MATCH_M);
+    let sc = velocity_setpoints(sc);
+    let tol = VELOCITY_SETPOINTS_SEQUENTIAL_MATCH_M;
+    matches_simulate(&sc, Flavour::Px4, "reference-v", tol);
 }
 
 #[test]

@@ -89,7 +89,7 @@ impl FlightCore {
         Ok(Self {
             out: Outbox::new(routing, n, opts.tlog_epoch_us.map(TlogBuffer::new)),
             vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
-            formation: Formation::new(n),
+            formation: Formation::new(scenario, n),
             stepper: Stepper::new(scenario),
             lim,
             timers,

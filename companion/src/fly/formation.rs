@@ -9,12 +9,15 @@ use super::vehicle::{State, Timer, Vehicle};
 use crate::stepper::StepEnd;
 use proto::autopilot::Mode;
 use proto::controller::{Command, UavState};
-use proto::scenario::OnVehicleLost;
+use proto::scenario::{OnVehicleLost, Scenario, Setpoints};
 use proto::vshape::leader_index;
 use proto::{Vec2, geom};
 use std::time::Duration;
 
 pub struct Formation {
+    setpoints: Setpoints,
+    leash: f64,
+    r_a: f64,
     /// Formation slot -> vehicle index.
     slots: Vec<usize>,
     start: Duration,
@@ -25,8 +28,11 @@ pub struct Formation {
 }
 
 impl Formation {
-    pub fn new(n: usize) -> Self {
+    pub fn new(scenario: &Scenario, n: usize) -> Self {
         Self {
+            setpoints: scenario.file.mission.setpoints,
+            leash: scenario.file.mission.tracking_leash_m,
+            r_a: scenario.params.r_a,
             slots: (0..n).collect(),
             start: Duration::ZERO,
             ready_since: None,
@@ -78,6 +84,7 @@ impl FlightCore {
             v.state = State::Formation;
             v.u = Vec2::zeros();
             v.heading = 0.0;
+            v.reference = v.position_at(now).unwrap_or(v.spec.origin);
             // The first step waits for a sample from every vehicle newer than these.
             v.used = v.link.telemetry.map(|t| t.serial);
         }
@@ -94,7 +101,7 @@ impl FlightCore {
             return;
         }
         let now = self.now;
-        let mut states: Vec<UavState> = self
+        let measured: Vec<UavState> = self
             .formation
             .slots
             .iter()
@@ -107,46 +114,105 @@ impl FlightCore {
                 }
             })
             .collect();
+        self.lost_as_obstacles();
         self.out.event(Event::Sample {
             step: self.stepper.step_index(),
             t: (now - self.formation.start).as_secs_f64(),
             vehicles: self.formation.slots.clone(),
-            states: states.clone(),
+            states: measured.clone(),
             commands: std::mem::take(&mut self.formation.last_commands),
         });
-        let mut commands = std::mem::take(&mut self.formation.commands);
-        match self.stepper.step(&mut states, &mut commands) {
-            Err(StepEnd::Reached) => {
-                let leader = self.formation.slots[leader_index(states.len())];
+        match self.stepper.end(&measured) {
+            Some(StepEnd::Reached) => {
+                let leader = self.formation.slots[leader_index(measured.len())];
                 self.out.event(Event::LeaderAtGoal {
                     system_id: self.vehicles[leader].sys(),
                     step: self.stepper.step_index(),
                 });
                 self.finish(Outcome::Reached);
+                return;
             }
-            Err(StepEnd::StepLimit) => {
+            Some(StepEnd::StepLimit) => {
                 self.out.event(Event::StepLimit {
                     steps: self.stepper.step_index(),
                 });
                 self.finish(Outcome::StepLimit);
+                return;
             }
-            Ok(()) => {
-                for (slot, next) in states.iter().enumerate() {
-                    let k = self.formation.slots[slot];
-                    self.send_formation_setpoint(k, next, commands[slot].u);
-                }
-                self.timers
-                    .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
-            }
+            None => {}
         }
+        let mut states = match self.formation.setpoints {
+            Setpoints::Velocity => measured,
+            Setpoints::Reference => self.leashed_references(&measured),
+        };
+        // A reference set-point says where the vehicle should be now and how it moves on.
+        let at: Vec<Vec2> = states.iter().map(|s| s.p).collect();
+        let mut commands = std::mem::take(&mut self.formation.commands);
+        self.stepper.advance(&mut states, &mut commands);
+        for (slot, next) in states.iter().enumerate() {
+            let k = self.formation.slots[slot];
+            self.send_formation_setpoint(k, at[slot], next, commands[slot].u);
+        }
+        self.timers
+            .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
         self.formation.last_commands = std::mem::replace(&mut self.formation.commands, commands);
     }
 
-    /// Sends vehicle `k` its command `u` if its telemetry is fresh; a stale vehicle gets
-    /// nothing, so its autopilot's own failsafe acts. `next` is its state after the step.
-    fn send_formation_setpoint(&mut self, k: usize, next: &UavState, u: Vec2) {
+    /// The reference formation, each reference held within the leash of its vehicle's
+    /// measured position, so a vehicle that cannot follow holds its reference back.
+    fn leashed_references(&self, measured: &[UavState]) -> Vec<UavState> {
+        let leash = self.formation.leash;
+        self.formation
+            .slots
+            .iter()
+            .zip(measured)
+            .map(|(&k, m)| {
+                let v = &self.vehicles[k];
+                let off = v.reference - m.p;
+                let d = off.norm();
+                let p = if d > leash {
+                    m.p + off * (leash / d)
+                } else {
+                    v.reference
+                };
+                UavState {
+                    p,
+                    v: v.u,
+                    heading: v.heading,
+                }
+            })
+            .collect()
+    }
+
+    /// Vehicles out of the formation still fly (or fall) where they were: the others keep
+    /// r_a from them as from a round obstacle.
+    fn lost_as_obstacles(&mut self) {
+        if self.formation.slots.len() == self.vehicles.len() {
+            return;
+        }
+        let now = self.now;
+        let mut in_slots = vec![false; self.vehicles.len()];
+        for &k in &self.formation.slots {
+            in_slots[k] = true;
+        }
+        let centers: Vec<Vec2> = self
+            .vehicles
+            .iter()
+            .zip(&in_slots)
+            .filter(|(_, s)| !**s)
+            .filter_map(|(v, _)| v.position_at(now))
+            .collect();
+        self.stepper
+            .set_moving_obstacles(&centers, self.formation.r_a);
+    }
+
+    /// Sends vehicle `k` its command if its telemetry is fresh; a stale vehicle gets nothing,
+    /// so its autopilot's own failsafe acts. `at` is its reference now, `next` its state after
+    /// the step, `u` the command.
+    fn send_formation_setpoint(&mut self, k: usize, at: Vec2, next: &UavState, u: Vec2) {
         let now = self.now;
         let max_age = self.lim.max_age;
+        let mode = self.formation.setpoints;
         let v = &mut self.vehicles[k];
         v.awaited = v.has_new_telemetry();
         v.used = v.link.telemetry.map(|t| t.serial);
@@ -159,8 +225,16 @@ impl FlightCore {
             .yaw
             .then(|| geom::heading_of(u).unwrap_or(self.vehicles[k].heading));
         let (v, mut cx) = self.split_vehicle(k);
-        let vz = v.altitude_hold(cx.lim);
-        v.send_setpoint(&mut cx, u, vz, yaw, true);
+        match mode {
+            Setpoints::Velocity => {
+                let vz = v.altitude_hold(cx.lim);
+                v.send_setpoint(&mut cx, u, vz, yaw, true);
+            }
+            Setpoints::Reference => {
+                v.send_target(&mut cx, at, u, yaw);
+                v.reference = next.p;
+            }
+        }
         v.u = next.v;
         v.heading = next.heading;
     }

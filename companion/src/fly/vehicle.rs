@@ -84,6 +84,8 @@ pub struct Vehicle {
     pub state: State,
     /// Last commanded horizontal velocity (the controller's "applied velocity").
     pub u: Vec2,
+    /// Reference set-points: where the reference formation has this vehicle (formation frame).
+    pub reference: Vec2,
     pub heading: f64,
     /// Serial of the telemetry sample the last formation step used.
     pub used: Option<u64>,
@@ -112,6 +114,7 @@ impl Vehicle {
             spec,
             state: State::Connect(Connect::Heartbeat),
             u: Vec2::zeros(),
+            reference: Vec2::zeros(),
             heading: 0.0,
             used: None,
             awaited: true,
@@ -199,24 +202,48 @@ impl Vehicle {
     /// A velocity set-point in LOCAL_NED with the latest telemetry's `time_boot_ms` echoed
     /// (the lock-step convention).
     pub fn send_setpoint(&self, cx: &mut Cx, u: Vec2, vz: f64, yaw: Option<f64>, formation: bool) {
-        let echo = self
-            .link
-            .telemetry
-            .map(|t| lockstep_echo(t.time_boot_ms))
-            .unwrap_or(0);
         let ned = proto::frame::velocity_to_ned(u);
         let (mask, yaw) = match yaw {
             Some(y) => (type_mask::VELOCITY_YAW, y as f32),
             None => (type_mask::VELOCITY, 0.0),
         };
+        self.send_local(cx, mask, [0.0; 3], [ned[0], ned[1], vz], yaw, formation);
+    }
+
+    /// A position set-point at formation point `p` and the formation height, with velocity
+    /// feed-forward `u`: the autopilot's own position loop closes the gap.
+    pub fn send_target(&self, cx: &mut Cx, p: Vec2, u: Vec2, yaw: Option<f64>) {
+        let pos = proto::frame::formation_to_ned(p, cx.lim.altitude, self.spec.origin);
+        let vel = proto::frame::velocity_to_ned(u);
+        let (mask, yaw) = match yaw {
+            Some(y) => (type_mask::POSITION_VELOCITY_YAW, y as f32),
+            None => (type_mask::POSITION_VELOCITY, 0.0),
+        };
+        self.send_local(cx, mask, pos, [vel[0], vel[1], 0.0], yaw, true);
+    }
+
+    fn send_local(
+        &self,
+        cx: &mut Cx,
+        mask: u16,
+        pos: [f64; 3],
+        vel: [f64; 3],
+        yaw: f32,
+        formation: bool,
+    ) {
+        let echo = self
+            .link
+            .telemetry
+            .map(|t| lockstep_echo(t.time_boot_ms))
+            .unwrap_or(0);
         let msg = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
             time_boot_ms: echo,
-            x: 0.0,
-            y: 0.0,
-            z: 0.0,
-            vx: ned[0] as f32,
-            vy: ned[1] as f32,
-            vz: vz as f32,
+            x: pos[0] as f32,
+            y: pos[1] as f32,
+            z: pos[2] as f32,
+            vx: vel[0] as f32,
+            vy: vel[1] as f32,
+            vz: vel[2] as f32,
             afx: 0.0,
             afy: 0.0,
             afz: 0.0,

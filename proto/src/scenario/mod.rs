@@ -52,6 +52,20 @@ pub enum OnVehicleLost {
     LandAll,
 }
 
+/// What a formation step sends each vehicle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Setpoints {
+    /// The behaviour stack runs on a reference formation (the paper's single integrators) that
+    /// each vehicle tracks with position + velocity set-points, its own position loop damping
+    /// the error; a reference that runs ahead of its vehicle is held within the leash.
+    #[default]
+    Reference,
+    /// The paper's way: the behaviour stack runs on the vehicles' telemetry and each gets its
+    /// command as a bare velocity set-point.
+    Velocity,
+}
+
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MissionSection {
@@ -81,6 +95,10 @@ pub struct MissionSection {
     pub settle_s: f64,
     /// Time allowed for the hold-mode switch and the landing at the end (s).
     pub end_timeout_s: f64,
+    pub setpoints: Setpoints,
+    /// Reference set-points: how far a vehicle's reference may run ahead of its measured
+    /// position (m) before it is held back.
+    pub tracking_leash_m: f64,
 }
 
 impl Default for MissionSection {
@@ -94,12 +112,16 @@ impl Default for MissionSection {
             telemetry_max_age_s: 0.3,
             heartbeat_timeout_s: 3.0,
             on_vehicle_lost: OnVehicleLost::Reform,
-            connect_timeout_s: 60.0,
+            // Five ArduPilot SITL instances on a loaded 2-core host report positions after
+            // 68-77 s.
+            connect_timeout_s: 120.0,
             arm_timeout_s: 30.0,
             climb_timeout_s: 60.0,
             prestream_s: 1.0,
             settle_s: 1.0,
             end_timeout_s: 60.0,
+            setpoints: Setpoints::Reference,
+            tracking_leash_m: 0.3,
         }
     }
 }

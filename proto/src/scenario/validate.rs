@@ -318,6 +318,7 @@ impl Validator<'_> {
             ("mission.prestream_s", m.prestream_s),
             ("mission.settle_s", m.settle_s),
             ("mission.end_timeout_s", m.end_timeout_s),
+            ("mission.tracking_leash_m", m.tracking_leash_m),
         ] {
             self.positive(name, v)?;
         }

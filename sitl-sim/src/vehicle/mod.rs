@@ -152,10 +152,12 @@ enum Control {
     Hold([f64; 3]),
     /// Fly this NED velocity.
     Velocity([f64; 3]),
-    /// Per-axis position and/or velocity (PX4 allows mixing axes).
+    /// Per-axis position and/or velocity (PX4 allows mixing axes), set at `since`: together
+    /// they describe the path `pos + vel (t - since)`.
     Target {
         pos: [Option<f64>; 3],
         vel: [Option<f64>; 3],
+        since: Duration,
     },
     /// Climb to `alt` (m above origin) over `xy`, after `lift_at`.
     Takeoff {

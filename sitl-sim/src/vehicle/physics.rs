@@ -49,13 +49,23 @@ impl Vehicle {
             Control::Ground | Control::Fall => [0.0; 3],
             Control::Hold(t) => toward(t),
             Control::Velocity(v) => v,
-            Control::Target { pos, vel } => std::array::from_fn(|i| {
-                let ff = vel[i].unwrap_or(0.0);
-                match pos[i] {
-                    Some(q) => kp * (q - p[i]) + ff,
-                    None => ff,
-                }
-            }),
+            Control::Target { pos, vel, since } => {
+                // The ideal vehicle is on the path at the end of this physics step; a real
+                // one closes the gap with its position loop.
+                let ideal = m.tau == 0.0 && m.a_max.is_infinite();
+                let dt = self.cfg.physics_dt.as_secs_f64();
+                let ahead = (self.t + self.cfg.physics_dt)
+                    .saturating_sub(since)
+                    .as_secs_f64();
+                std::array::from_fn(|i| {
+                    let ff = vel[i].unwrap_or(0.0);
+                    match pos[i] {
+                        Some(q) if ideal => (q + ff * ahead - p[i]) / dt,
+                        Some(q) => kp * (q - p[i]) + ff,
+                        None => ff,
+                    }
+                })
+            }
             Control::Takeoff { alt, xy, lift_at } => {
                 if self.t < lift_at {
                     [0.0; 3]

@@ -98,6 +98,7 @@ impl Vehicle {
                     Control::Target {
                         pos: pos_t,
                         vel: vel_t,
+                        since: now,
                     }
                 };
                 self.px4_target = Some((control, yaw_cmd));
@@ -115,6 +116,7 @@ impl Vehicle {
                     self.control = Control::Target {
                         pos: pos_t,
                         vel: if u.all_vel() { vel_t } else { [None; 3] },
+                        since: now,
                     };
                     self.guided_vel_at = None;
                 } else if u.all_vel() {
