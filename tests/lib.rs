@@ -9,6 +9,22 @@ pub fn repo_path(rel: &str) -> PathBuf {
         .join(rel)
 }
 
+/// The `companion` binary of this build (`cargo test --workspace` builds it beside the tests).
+pub fn companion_binary() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test binary's path");
+    let dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("target/<profile>/deps");
+    let bin = dir.join("companion");
+    assert!(
+        bin.is_file(),
+        "{} is missing: build it first (cargo build --release -p companion), or run the whole suite with cargo test --workspace --release",
+        bin.display()
+    );
+    bin
+}
+
 pub mod autopilots;
 pub mod flights;
 pub mod sitl_client;

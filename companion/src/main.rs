@@ -242,6 +242,7 @@ fn report(run_dir: &std::path::Path) -> Result<()> {
 }
 
 /// A number of seconds for a flag: finite and within `0..=max`, or an error naming the rule.
+#[cfg(feature = "sitl")]
 fn seconds(flag: &str, s: f64, max: f64) -> Result<std::time::Duration> {
     anyhow::ensure!(
         s.is_finite() && (0.0..=max).contains(&s),
@@ -250,6 +251,7 @@ fn seconds(flag: &str, s: f64, max: f64) -> Result<std::time::Duration> {
     Ok(std::time::Duration::from_secs_f64(s))
 }
 
+#[cfg(feature = "sitl")]
 fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
     let (i, t) = s
         .split_once('@')
@@ -262,6 +264,7 @@ fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
 }
 
 /// Longest sim time a flag may name (a week).
+#[cfg(feature = "sitl")]
 const MAX_SIM_SECONDS: f64 = 7.0 * 86_400.0;
 
 #[cfg(feature = "sitl")]
@@ -316,6 +319,11 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
         opts.sitl = sitl_options(&a)?;
         opts.in_memory = a.in_memory;
     }
+    #[cfg(not(feature = "sitl"))]
+    anyhow::ensure!(
+        !a.sitl,
+        "--sitl: this build has no bundled SITL (it was built without the `sitl` feature)"
+    );
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

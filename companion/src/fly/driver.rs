@@ -10,6 +10,7 @@ use crate::metrics::Summary;
 use anyhow::{Context, Result, bail};
 use proto::Scenario;
 use proto::autopilot::Flavour;
+#[cfg(feature = "sitl")]
 use proto::clock::SharedClock;
 use proto::endpoint::Endpoint;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -71,7 +72,10 @@ pub struct FlyReport {
 /// The flight's clock: wall time, or the in-process SITL's sim time.
 #[derive(Clone, Debug)]
 enum Clock {
-    Wall { start: Instant },
+    Wall {
+        start: Instant,
+    },
+    #[cfg(feature = "sitl")]
     Sim(SharedClock),
 }
 
@@ -79,6 +83,7 @@ impl Clock {
     fn now(&self) -> Duration {
         match self {
             Clock::Wall { start } => start.elapsed(),
+            #[cfg(feature = "sitl")]
             Clock::Sim(c) => c.now(),
         }
     }
@@ -86,6 +91,7 @@ impl Clock {
     fn name(&self) -> &'static str {
         match self {
             Clock::Wall { .. } => "wall",
+            #[cfg(feature = "sitl")]
             Clock::Sim(_) => "sim",
         }
     }
@@ -98,7 +104,9 @@ impl Clock {
             Clock::Wall { start } => start
                 .checked_add(deadline)
                 .unwrap_or(now + Duration::from_secs(3600)),
+            #[cfg(feature = "sitl")]
             Clock::Sim(c) if deadline <= c.now() => now,
+            #[cfg(feature = "sitl")]
             Clock::Sim(_) => now + Duration::from_millis(1),
         }
     }

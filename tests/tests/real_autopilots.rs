@@ -1,0 +1,286 @@
+//! The companion flying real PX4 and ArduPilot SITL autopilots (`../shared/autopilots`, or
+//! `VSHAPE_PX4_DIR` / `VSHAPE_ARDUPILOT_DIR`) as a user runs it: the `companion` binary against
+//! the scenario files in `configs/real/`, on the wall clock.
+//!
+//! Each test starts its own instances (one set at a time: they bind fixed ports) and skips
+//! with one line where the autopilots are absent (a failure under `VSHAPE_REQUIRE=1`). What is
+//! asserted is what a user must be able to rely on: the goal reached, no obstacle entered, no
+//! pair closer than r_a after the start, a formation time within 1.5x the offline run's, and
+//! every vehicle in its hold mode (or landed) at the end.
+
+use integration_tests::autopilots::{ARDUPILOT_BASE_PORT, Autopilots};
+use integration_tests::{companion_binary, repo_path};
+use proto::autopilot::Flavour;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// What a flight left behind.
+struct Flight {
+    code: Option<i32>,
+    log: String,
+    summary: serde_json::Value,
+    out: PathBuf,
+}
+
+impl Flight {
+    fn f64(&self, key: &str) -> f64 {
+        self.summary[key].as_f64().unwrap_or(f64::NAN)
+    }
+
+    /// Lines of the log after the first one containing `marker`.
+    fn after(&self, marker: &str) -> &str {
+        self.log
+            .split_once(marker)
+            .map(|(_, rest)| rest)
+            .unwrap_or("")
+    }
+}
+
+/// The scenario of `configs/real/` for `flavour`, with its vehicles pointed at `ap` and
+/// `mission` lines appended.
+fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
+    let name = match ap.flavour {
+        Flavour::Px4 => "px4-sitl-3.toml",
+        Flavour::ArduPilot => "ardupilot-sitl-3.toml",
+    };
+    let mut text = std::fs::read_to_string(repo_path(&format!("configs/real/{name}"))).unwrap();
+    if ap.flavour == Flavour::ArduPilot {
+        for i in 0..3u16 {
+            text = text.replace(
+                &format!("udpin:127.0.0.1:{}", 14_550 + 10 * i),
+                &format!("udpin:127.0.0.1:{}", ARDUPILOT_BASE_PORT + 10 * i),
+            );
+        }
+    }
+    for (i, inst) in ap.instances.iter().enumerate() {
+        assert!(
+            text.contains(&inst.url()),
+            "vehicle {i} ({}) is in the scenario",
+            inst.url()
+        );
+    }
+    text = text.replace(
+        "[mission]\n",
+        &format!("[mission]\n{mission}\n"),
+    );
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join(name);
+    std::fs::write(&file, text).unwrap();
+    file
+}
+
+/// Runs `companion fly` against `ap`; `on_formation` is called once the formation flight
+/// starts, with the companion's process.
+fn fly(
+    name: &str,
+    ap: &Autopilots,
+    mission: &str,
+    args: &[&str],
+    on_formation: impl FnOnce(&Child, &Autopilots),
+) -> Flight {
+    let dir = std::env::temp_dir().join(format!("vshape-real-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let file = scenario(ap, mission, &dir);
+    let out = dir.join("run");
+    let mut child = Command::new(companion_binary())
+        .arg("fly")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .arg("--no-plots")
+        .args(args)
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run companion");
+    let mut log = String::new();
+    let mut hook = Some(on_formation);
+    for line in BufReader::new(child.stderr.take().unwrap()).lines() {
+        let line = line.unwrap();
+        if !line.contains(" progress ") {
+            log.push_str(&line);
+            log.push('\n');
+        }
+        if line.contains("formation flight starts")
+            && let Some(h) = hook.take()
+        {
+            h(&child, ap);
+        }
+    }
+    let code = child.wait().unwrap().code();
+    let summary = std::fs::read_to_string(out.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    eprintln!(
+        "{name}: exit {code:?}, steps {}, formation time {:.1} s, closest pair after the start {:.3} m, least clearance {:.3} m",
+        summary["steps"], summary["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+        summary["min_pair_distance_after_start"].as_f64().unwrap_or(f64::NAN),
+        summary["min_obstacle_clearance"].as_f64().unwrap_or(f64::NAN)
+    );
+    Flight {
+        code,
+        log,
+        summary,
+        out,
+    }
+}
+
+/// The offline run of the same scenario: the formation time a flight is held to.
+fn offline_time(ap: &Autopilots) -> f64 {
+    let dir = std::env::temp_dir().join(format!("vshape-real-offline-{}", std::process::id()));
+    let file = scenario(ap, "", &dir);
+    let sc = proto::Scenario::load(&file).unwrap();
+    companion::simulate::simulate_to_dir(&sc, 1, &dir.join("sim"), || 0.0)
+        .unwrap()
+        .sim_time_s
+}
+
+fn assert_safe_at_goal(f: &Flight, ap: &Autopilots) {
+    let why = || format!("{}\n{}", f.log, ap.consoles());
+    assert_eq!(f.code, Some(0), "exit 0 is safe at the goal: {}", why());
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
+    let r_a = f.f64("r_a");
+    assert!(f.f64("min_pair_distance_after_start") > r_a, "{}", f.summary);
+    assert!(f.f64("min_obstacle_clearance") > 0.0, "{}", f.summary);
+    let offline = offline_time(ap);
+    let t = f.f64("sim_time_s");
+    assert!(
+        t <= 1.5 * offline,
+        "formation time {t:.1} s against {offline:.1} s offline"
+    );
+    assert!(f.out.join("timing.json").exists());
+}
+
+/// Every vehicle reported `what` after `marker` in the log.
+fn all_say(f: &Flight, marker: &str, what: impl Fn(u8) -> String, systems: &[u8]) {
+    let after = f.after(marker);
+    for &s in systems {
+        let w = what(s);
+        assert!(after.contains(&w), "expected '{w}' after '{marker}':\n{}", f.log);
+    }
+}
+
+fn sleep_then(secs: f64) {
+    std::thread::sleep(Duration::from_secs_f64(secs));
+}
+
+#[test]
+fn px4_three_vehicles_pass_safely_and_land() {
+    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+        return;
+    };
+    let f = fly("px4-land", &ap, "", &["--land"], |_, _| {});
+    assert_safe_at_goal(&f, &ap);
+    all_say(
+        &f,
+        "reached the goal",
+        |s| format!("system {s}: landed and disarmed"),
+        &[1, 2, 3],
+    );
+}
+
+#[test]
+fn ardupilot_three_vehicles_pass_safely_and_hold() {
+    let Some(ap) = Autopilots::start(Flavour::ArduPilot, 3, 1.0) else {
+        return;
+    };
+    let f = fly("ardupilot", &ap, "", &[], |_, _| {});
+    assert_safe_at_goal(&f, &ap);
+    all_say(
+        &f,
+        "reached the goal",
+        |s| format!("system {s}: holding in BRAKE"),
+        &[1, 2, 3],
+    );
+}
+
+#[test]
+fn px4_leader_killed_mid_flight_the_others_reform_and_finish() {
+    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+        return;
+    };
+    // The leader (slot 1, system 2) dies 8 s into the formation flight.
+    let f = fly("px4-kill", &ap, "", &[], |_, ap| {
+        sleep_then(8.0);
+        ap.kill(1);
+    });
+    let why = format!("{}\n{}", f.log, ap.consoles());
+    assert_eq!(f.code, Some(0), "the two left reach the goal safely: {why}");
+    assert!(f.log.contains("re-forming a V of 2"), "{why}");
+    assert_eq!(f.summary["safe"], true, "{}", f.summary);
+}
+
+#[test]
+fn px4_ctrl_c_sends_every_vehicle_to_hold() {
+    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+        return;
+    };
+    let f = fly("px4-ctrl-c", &ap, "", &[], |child, _| {
+        sleep_then(5.0);
+        let _ = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status();
+    });
+    assert_eq!(f.code, Some(130), "{}", f.log);
+    all_say(
+        &f,
+        "Ctrl-C: stopping every vehicle",
+        |s| format!("system {s}: holding in AUTO.LOITER"),
+        &[1, 2, 3],
+    );
+}
+
+#[test]
+fn px4_hold_all_holds_the_rest_when_one_is_lost() {
+    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+        return;
+    };
+    let f = fly(
+        "px4-hold-all",
+        &ap,
+        "on_vehicle_lost = \"hold_all\"",
+        &[],
+        |_, ap| {
+            sleep_then(6.0);
+            ap.kill(2);
+        },
+    );
+    assert_eq!(f.code, Some(1), "a lost vehicle ends the flight: {}", f.log);
+    all_say(
+        &f,
+        "it leaves the formation",
+        |s| format!("system {s}: holding in AUTO.LOITER"),
+        &[1, 2],
+    );
+}
+
+#[test]
+fn ardupilot_land_all_lands_the_rest_when_one_is_lost() {
+    let Some(ap) = Autopilots::start(Flavour::ArduPilot, 3, 1.0) else {
+        return;
+    };
+    let t0 = Instant::now();
+    let f = fly(
+        "ardupilot-land-all",
+        &ap,
+        "on_vehicle_lost = \"land_all\"",
+        &[],
+        |_, ap| {
+            sleep_then(6.0);
+            ap.kill(0);
+        },
+    );
+    eprintln!("land_all flight: {:.0} s wall", t0.elapsed().as_secs_f64());
+    assert_eq!(f.code, Some(1), "a lost vehicle ends the flight: {}", f.log);
+    all_say(
+        &f,
+        "it leaves the formation",
+        |s| format!("system {s}: landed and disarmed"),
+        &[2, 3],
+    );
+}
