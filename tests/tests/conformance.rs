@@ -1,17 +1,20 @@
-//! Conformance suite: the autopilot rules a formation flight relies on, checked only through
-//! MAVLink over real UDP sockets.
+//! Conformance suite: the autopilot rules a formation flight relies on, as the real PX4 and
+//! ArduPilot SITL autopilots were seen to follow them, checked only through MAVLink over real
+//! UDP sockets.
 //!
-//! By default every test starts the bundled SITL in-process on loopback (ephemeral ports,
-//! sped up). Point the suite at a real autopilot instead with
-//! `CONFORMANCE_TARGET=<px4|ardupilot>:<listen port>[:<send host:port>]` and one test thread,
-//! e.g. `CONFORMANCE_TARGET=px4:14540:127.0.0.1:14580 cargo test -p integration-tests
-//! --test conformance -- --test-threads=1`; tests of the other flavour are skipped then.
-//! Times are measured on the vehicle's clock (time_boot_ms, or wall time times the speed-up).
+//! Every check runs twice: against the bundled SITL (in-process on loopback, ephemeral ports,
+//! sped up; one test per check) and against the real autopilot of its flavour
+//! (`../shared/autopilots`, or `VSHAPE_PX4_DIR` / `VSHAPE_ARDUPILOT_DIR`: one test per flavour
+//! that boots one instance and runs its checks in turn, landing and disarming in between). A
+//! rule the real autopilot breaks is a wrong rule; a rule the bundled SITL breaks is a bug of
+//! the SITL. Times are measured on the vehicle's clock (time_boot_ms, or wall time times the
+//! speed-up).
 
 // SET_MODE is deprecated in the MAVLink spec but both autopilots still take it.
 #![allow(deprecated)]
 
-use integration_tests::sitl_client::{Client, Target, external_target, ids};
+use integration_tests::autopilots::{ARDUPILOT_BASE_PORT, Autopilots};
+use integration_tests::sitl_client::{Client, Target, ids};
 use mavlink::dialects::ardupilotmega::*;
 use proto::autopilot::{Flavour, Mode};
 use sitl_sim::{Sim, SimConfig, SimHandle, TimeMode};
@@ -20,61 +23,84 @@ use std::time::{Duration, Instant};
 /// Speed-up of the bundled SITL in these tests.
 const SPEED: f64 = 4.0;
 
-/// A vehicle under test: the bundled SITL (with its runtime) or an external autopilot.
-struct Rig {
-    client: Client,
-    _sim: Option<(tokio::runtime::Runtime, SimHandle)>,
+type Check = fn(&Client);
+
+/// Runs `check` against a freshly started bundled SITL vehicle of `flavour`.
+fn bundled(flavour: Flavour, check: Check) {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
+    let mut cfg = SimConfig::loopback(flavour, 1);
+    cfg.time = TimeMode::RealTime { speedup: SPEED };
+    let sim: SimHandle = rt.block_on(Sim::spawn(cfg)).expect("sim starts");
+    let v = &sim.ports().vehicles[0];
+    let client = Client::connect(Target {
+        flavour,
+        listen: "127.0.0.1:0".parse().unwrap(),
+        send: Some(v.local),
+        system_id: v.system_id,
+        speed: SPEED,
+        external: false,
+    });
+    client.heartbeat();
+    client.start_heartbeats();
+    check(&client);
+    drop(client);
+    rt.block_on(sim.stop());
 }
 
-impl Rig {
-    /// `None` when the suite targets an external autopilot of the other flavour.
-    fn start(flavour: Flavour) -> Option<Rig> {
-        if let Some(t) = external_target() {
-            if t.flavour != flavour {
-                eprintln!("skipped: external target is {}", t.flavour);
-                return None;
-            }
-            let client = Client::connect(t);
-            assert!(
-                client.wait_peer(10.0),
-                "nothing heard from the external autopilot"
-            );
-            client.start_heartbeats();
-            return Some(Rig { client, _sim: None });
+/// Boots one real autopilot of `flavour` and runs `checks` on it in order, each from a vehicle
+/// on the ground and disarmed; fails listing every check that failed.
+fn real(flavour: Flavour, checks: &[(&str, Check)]) {
+    let Some(ap) = Autopilots::start(flavour, 1, 1.0) else {
+        return;
+    };
+    let (listen, send) = match flavour {
+        Flavour::Px4 => (14_540, Some("127.0.0.1:14580".parse().unwrap())),
+        Flavour::ArduPilot => (ARDUPILOT_BASE_PORT, None),
+    };
+    let client = Client::connect(Target {
+        flavour,
+        listen: std::net::SocketAddr::from(([127, 0, 0, 1], listen)),
+        send,
+        system_id: 1,
+        speed: 1.0,
+        external: true,
+    });
+    assert!(
+        client.wait_peer(30.0),
+        "nothing heard from the real {flavour}: {}",
+        ap.consoles()
+    );
+    client.heartbeat();
+    client.start_heartbeats();
+    let mut failed = Vec::new();
+    for (name, check) in checks {
+        let t0 = Instant::now();
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| check(&client)));
+        eprintln!(
+            "real {flavour}: {name} {} in {:.0} s",
+            if r.is_ok() { "passed" } else { "FAILED" },
+            t0.elapsed().as_secs_f64()
+        );
+        if let Err(e) = r {
+            let msg = e
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default();
+            failed.push(format!("{name}: {msg}"));
         }
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(1)
-            .enable_all()
-            .build()
-            .unwrap();
-        let mut cfg = SimConfig::loopback(flavour, 1);
-        cfg.time = TimeMode::RealTime { speedup: SPEED };
-        let sim = rt.block_on(Sim::spawn(cfg)).expect("sim starts");
-        let v = &sim.ports().vehicles[0];
-        let client = Client::connect(Target {
-            flavour,
-            listen: "127.0.0.1:0".parse().unwrap(),
-            send: Some(v.local),
-            system_id: v.system_id,
-            speed: SPEED,
-            external: false,
-        });
-        client.heartbeat();
-        client.start_heartbeats();
-        Some(Rig {
-            client,
-            _sim: Some((rt, sim)),
-        })
+        client.land_and_disarm(90.0);
     }
-}
-
-impl Drop for Rig {
-    fn drop(&mut self) {
-        // Leave a real vehicle on the ground for the next test.
-        if self._sim.is_none() {
-            self.client.land_and_disarm(60.0);
-        }
-    }
+    assert!(
+        failed.is_empty(),
+        "the real {flavour} broke {} rule(s):\n{}",
+        failed.len(),
+        failed.join("\n")
+    );
 }
 
 fn hb_ok(c: &Client) {
@@ -108,12 +134,7 @@ fn hb_ok(c: &Client) {
     assert!((9..=11).contains(&n), "{n} heartbeats in 10 s");
 }
 
-#[test]
-fn px4_heartbeat_and_default_streams() {
-    let Some(rig) = Rig::start(Flavour::Px4) else {
-        return;
-    };
-    let c = &rig.client;
+fn px4_heartbeat_and_default_streams(c: &Client) {
     hb_ok(c);
     // LOCAL_POSITION_NED streams at 30 Hz without any request.
     let m = c.mark();
@@ -139,12 +160,7 @@ fn px4_heartbeat_and_default_streams() {
     );
 }
 
-#[test]
-fn ardupilot_heartbeat_and_requested_streams() {
-    let Some(rig) = Rig::start(Flavour::ArduPilot) else {
-        return;
-    };
-    let c = &rig.client;
+fn ardupilot_heartbeat_and_requested_streams(c: &Client) {
     hb_ok(c);
     assert!(c.wait_ready(60.0), "position estimate never ready");
     if !c.target.external {
@@ -175,12 +191,7 @@ fn ardupilot_heartbeat_and_requested_streams() {
     );
 }
 
-#[test]
-fn px4_offboard_rules_and_loss_failsafe() {
-    let Some(rig) = Rig::start(Flavour::Px4) else {
-        return;
-    };
-    let c = &rig.client;
+fn px4_offboard_rules_and_loss_failsafe(c: &Client) {
     assert!(c.wait_ready(30.0));
     c.sleep(1.0);
     // Disarmed, no set-points: the switch is accepted, arming is not.
@@ -248,12 +259,7 @@ fn px4_offboard_rules_and_loss_failsafe() {
     assert!(!c.armed(), "still armed 40 s after the failsafe");
 }
 
-#[test]
-fn px4_takeoff_and_land() {
-    let Some(rig) = Rig::start(Flavour::Px4) else {
-        return;
-    };
-    let c = &rig.client;
+fn px4_takeoff_and_land(c: &Client) {
     assert!(c.wait_ready(30.0));
     let m = c.mark();
     // NaN altitude: the default takeoff altitude (MIS_TAKEOFF_ALT 2.5 m).
@@ -296,12 +302,7 @@ fn alt_and_ms(c: &Client) -> (f64, u32) {
     (-f64::from(l.z), l.time_boot_ms)
 }
 
-#[test]
-fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
-    let Some(rig) = Rig::start(Flavour::ArduPilot) else {
-        return;
-    };
-    let c = &rig.client;
+fn ardupilot_guided_takeoff_velocity_timeout_and_land(c: &Client) {
     assert!(c.wait_ready(60.0));
     assert_eq!(
         c.set_interval(ids::LOCAL_POSITION_NED, 20.0),
@@ -427,11 +428,7 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land() {
     assert!((1.5..=5.0).contains(&d), "disarmed {d} s after touchdown");
 }
 
-fn requests(flavour: Flavour) {
-    let Some(rig) = Rig::start(flavour) else {
-        return;
-    };
-    let c = &rig.client;
+fn request_message(c: &Client) {
     assert!(c.wait_ready(60.0));
     for id in [ids::AUTOPILOT_VERSION, ids::HOME_POSITION] {
         let m = c.mark();
@@ -464,24 +461,10 @@ fn requests(flavour: Flavour) {
     assert_eq!(e.landed_state, MavLandedState::MAV_LANDED_STATE_ON_GROUND);
 }
 
-#[test]
-fn px4_request_message() {
-    requests(Flavour::Px4);
-}
-
-#[test]
-fn ardupilot_request_message() {
-    requests(Flavour::ArduPilot);
-}
-
 /// Random datagrams, bad CRCs, truncated and MAVLink 1 frames, unknown ids and NaN commands:
 /// the vehicle keeps streaming at its rate and nothing changes.
-fn bad_input(flavour: Flavour) {
+fn bad_input_is_ignored(c: &Client) {
     use rand::{Rng, SeedableRng};
-    let Some(rig) = Rig::start(flavour) else {
-        return;
-    };
-    let c = &rig.client;
     assert!(c.wait_ready(60.0));
     assert_eq!(
         c.set_interval(ids::LOCAL_POSITION_NED, 30.0),
@@ -555,26 +538,17 @@ fn bad_input(flavour: Flavour) {
     assert_eq!(c.mode(), mode);
 }
 
-#[test]
-fn px4_bad_input_is_ignored() {
-    bad_input(Flavour::Px4);
-}
-
-#[test]
-fn ardupilot_bad_input_is_ignored() {
-    bad_input(Flavour::ArduPilot);
-}
-
 /// Arming before the position estimate is ready is refused with the autopilot's code and
-/// text, then accepted. Only on the bundled SITL: a real vehicle under test booted long ago.
-fn arming_waits_for_the_estimate(flavour: Flavour, refused: MavResult, text: &str) {
-    let Some(rig) = Rig::start(flavour) else {
-        return;
+/// text, then accepted: the first check after boot.
+fn arming_waits_for_the_estimate(c: &Client) {
+    let flavour = c.flavour();
+    let (refused, text) = match flavour {
+        Flavour::Px4 => (
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            "Resolve system health failures",
+        ),
+        Flavour::ArduPilot => (MavResult::MAV_RESULT_FAILED, "Need Position Estimate"),
     };
-    let c = &rig.client;
-    if c.target.external {
-        return;
-    }
     assert!(c.wait_peer(5.0));
     c.sleep(1.0);
     let m = c.mark();
@@ -596,30 +570,7 @@ fn arming_waits_for_the_estimate(flavour: Flavour, refused: MavResult, text: &st
     assert_eq!(c.arm(false), Some(MavResult::MAV_RESULT_ACCEPTED));
 }
 
-#[test]
-fn px4_arming_waits_for_the_estimate() {
-    arming_waits_for_the_estimate(
-        Flavour::Px4,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-        "Resolve system health failures",
-    );
-}
-
-#[test]
-fn ardupilot_arming_waits_for_the_estimate() {
-    arming_waits_for_the_estimate(
-        Flavour::ArduPilot,
-        MavResult::MAV_RESULT_FAILED,
-        "Need Position Estimate",
-    );
-}
-
-#[test]
-fn px4_land_is_accepted_disarmed() {
-    let Some(rig) = Rig::start(Flavour::Px4) else {
-        return;
-    };
-    let c = &rig.client;
+fn px4_land_is_accepted_disarmed(c: &Client) {
     assert!(c.wait_ready(30.0));
     let m = c.mark();
     assert_eq!(
@@ -633,4 +584,78 @@ fn px4_land_is_accepted_disarmed() {
         c.set_mode(Mode::Loiter),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
+}
+
+/// The PX4 checks, in the order a real instance runs them (the first needs a fresh boot).
+const PX4: &[(&str, Check)] = &[
+    (
+        "arming_waits_for_the_estimate",
+        arming_waits_for_the_estimate,
+    ),
+    (
+        "heartbeat_and_default_streams",
+        px4_heartbeat_and_default_streams,
+    ),
+    ("request_message", request_message),
+    ("bad_input_is_ignored", bad_input_is_ignored),
+    ("land_is_accepted_disarmed", px4_land_is_accepted_disarmed),
+    ("takeoff_and_land", px4_takeoff_and_land),
+    (
+        "offboard_rules_and_loss_failsafe",
+        px4_offboard_rules_and_loss_failsafe,
+    ),
+];
+
+const ARDUPILOT: &[(&str, Check)] = &[
+    (
+        "arming_waits_for_the_estimate",
+        arming_waits_for_the_estimate,
+    ),
+    (
+        "heartbeat_and_requested_streams",
+        ardupilot_heartbeat_and_requested_streams,
+    ),
+    ("request_message", request_message),
+    ("bad_input_is_ignored", bad_input_is_ignored),
+    (
+        "guided_takeoff_velocity_timeout_and_land",
+        ardupilot_guided_takeoff_velocity_timeout_and_land,
+    ),
+];
+
+/// One test per check against the bundled SITL.
+macro_rules! bundled_tests {
+    ($($test:ident: $flavour:expr, $check:path;)*) => {
+        $(
+            #[test]
+            fn $test() {
+                bundled($flavour, $check);
+            }
+        )*
+    };
+}
+
+bundled_tests! {
+    bundled_px4_arming_waits_for_the_estimate: Flavour::Px4, arming_waits_for_the_estimate;
+    bundled_px4_heartbeat_and_default_streams: Flavour::Px4, px4_heartbeat_and_default_streams;
+    bundled_px4_request_message: Flavour::Px4, request_message;
+    bundled_px4_bad_input_is_ignored: Flavour::Px4, bad_input_is_ignored;
+    bundled_px4_land_is_accepted_disarmed: Flavour::Px4, px4_land_is_accepted_disarmed;
+    bundled_px4_takeoff_and_land: Flavour::Px4, px4_takeoff_and_land;
+    bundled_px4_offboard_rules_and_loss_failsafe: Flavour::Px4, px4_offboard_rules_and_loss_failsafe;
+    bundled_ardupilot_arming_waits_for_the_estimate: Flavour::ArduPilot, arming_waits_for_the_estimate;
+    bundled_ardupilot_heartbeat_and_requested_streams: Flavour::ArduPilot, ardupilot_heartbeat_and_requested_streams;
+    bundled_ardupilot_request_message: Flavour::ArduPilot, request_message;
+    bundled_ardupilot_bad_input_is_ignored: Flavour::ArduPilot, bad_input_is_ignored;
+    bundled_ardupilot_guided_takeoff_velocity_timeout_and_land: Flavour::ArduPilot, ardupilot_guided_takeoff_velocity_timeout_and_land;
+}
+
+#[test]
+fn real_px4_follows_the_rules() {
+    real(Flavour::Px4, PX4);
+}
+
+#[test]
+fn real_ardupilot_follows_the_rules() {
+    real(Flavour::ArduPilot, ARDUPILOT);
 }

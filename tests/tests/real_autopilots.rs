@@ -61,10 +61,7 @@ fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
             inst.url()
         );
     }
-    text = text.replace(
-        "[mission]\n",
-        &format!("[mission]\n{mission}\n"),
-    );
+    text = text.replace("[mission]\n", &format!("[mission]\n{mission}\n"));
     std::fs::create_dir_all(dir).unwrap();
     let file = dir.join(name);
     std::fs::write(&file, text).unwrap();
@@ -118,9 +115,14 @@ fn fly(
         .unwrap_or(serde_json::Value::Null);
     eprintln!(
         "{name}: exit {code:?}, steps {}, formation time {:.1} s, closest pair after the start {:.3} m, least clearance {:.3} m",
-        summary["steps"], summary["sim_time_s"].as_f64().unwrap_or(f64::NAN),
-        summary["min_pair_distance_after_start"].as_f64().unwrap_or(f64::NAN),
-        summary["min_obstacle_clearance"].as_f64().unwrap_or(f64::NAN)
+        summary["steps"],
+        summary["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+        summary["min_pair_distance_after_start"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        summary["min_obstacle_clearance"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
     );
     Flight {
         code,
@@ -145,7 +147,11 @@ fn assert_safe_at_goal(f: &Flight, ap: &Autopilots) {
     assert_eq!(f.code, Some(0), "exit 0 is safe at the goal: {}", why());
     assert_eq!(f.summary["safe"], true, "{}", f.summary);
     let r_a = f.f64("r_a");
-    assert!(f.f64("min_pair_distance_after_start") > r_a, "{}", f.summary);
+    assert!(
+        f.f64("min_pair_distance_after_start") > r_a,
+        "{}",
+        f.summary
+    );
     assert!(f.f64("min_obstacle_clearance") > 0.0, "{}", f.summary);
     let offline = offline_time(ap);
     let t = f.f64("sim_time_s");
@@ -161,7 +167,11 @@ fn all_say(f: &Flight, marker: &str, what: impl Fn(u8) -> String, systems: &[u8]
     let after = f.after(marker);
     for &s in systems {
         let w = what(s);
-        assert!(after.contains(&w), "expected '{w}' after '{marker}':\n{}", f.log);
+        assert!(
+            after.contains(&w),
+            "expected '{w}' after '{marker}':\n{}",
+            f.log
+        );
     }
 }
 
