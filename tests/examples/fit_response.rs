@@ -7,19 +7,26 @@
 //! # one candidate model simulated on the given CSVs: RMS velocity error per file
 //! cargo run -p integration-tests --release --example fit_response -- \
 //!     --eval delay=0.1,kv=2,a_max=3 docs/identification/px4-a1.csv ...
+//! # measured and simulated velocity and position at every sample of one CSV (CSV out)
+//! cargo run -p integration-tests --release --example fit_response -- \
+//!     --trace delay=0.1,kv=2,a_max=3 docs/identification/px4-d1.csv
 //! ```
 //!
 //! The model (horizontal axes; a simulator can reproduce it step by step):
 //!
 //! 1. the set-point in force is the latest one sent at least `delay` seconds ago;
-//! 2. the commanded velocity is its velocity, plus `kpos * (p_ref - p)` when it carries a
+//! 2. the commanded velocity is its velocity, plus `kpos * (p_sp - p)` when it carries a
 //!    position (norm limited to `v_max`);
-//! 3. optionally (`shape_a`, `shape_j` finite) a jerk-limited kinematic shaper turns it into a
-//!    reference velocity and acceleration (ArduPilot's `shape_vel_accel_xy`: a square-root
-//!    controller of gain `shape_j / shape_a` on the velocity error, acceleration limited to
-//!    `shape_a`, its rate of change to `shape_j`); otherwise the reference is the command;
-//! 4. a velocity loop asks for `a_ref + kv * (v_ref - v) + ki * integral(v_ref - v)`, limited
-//!    to `a_max`, which the vehicle produces after a first-order lag `tau`;
+//! 3. optionally (`shape_a`, `shape_j` finite) a jerk-limited kinematic shaper, ArduPilot's
+//!    `shape_vel_accel_xy`, turns it into a reference `(p_r, v_r, a_r)`: a
+//!    square-root controller of gain `shape_j / shape_a` on the velocity error, acceleration
+//!    limited to `shape_a`, its rate of change to `shape_j`. Position targets are then shaped as
+//!    in `shape_pos_vel_accel_xy` (4.5): `p` in step 2 is `p_r` and the
+//!    correction goes through a square-root controller of gain `kpos`, limited to `shape_a / 2`.
+//!    Without a shaper `v_r` is the command and `a_r` zero;
+//! 4. a velocity loop asks for `a_r + kv * e + ki * integral(e)`, limited to `a_max`, with
+//!    `e = v_r + kt * (p_r - p) - v` (`kt` only with a shaper), which the vehicle
+//!    produces after a first-order lag `tau`;
 //! 5. the vehicle accelerates by that minus a linear drag `drag * v`.
 //!
 //! The bundled SITL's current model is the special case `kv = 1/0.5, a_max = 3`, everything
@@ -162,6 +169,22 @@ impl Model {
         kv: 2.0,
         ki: 0.0,
         a_max: 3.0,
+        tau: 0.0,
+        drag: 0.0,
+        kt: 0.0,
+    };
+
+    /// No delay, shaper, integrator, limit, lag or drag: velocity loop gain 2, position gain 1.
+    /// `--eval` starts from this.
+    const OFF: Model = Model {
+        delay: 0.0,
+        kpos: 1.0,
+        v_max: 10.0,
+        shape_a: INF,
+        shape_j: INF,
+        kv: 2.0,
+        ki: 0.0,
+        a_max: INF,
         tau: 0.0,
         drag: 0.0,
         kt: 0.0,
@@ -778,19 +801,7 @@ fn families() -> Vec<Family> {
     let delay = vec![0.0, 0.04, 0.08, 0.12, 0.16, 0.2, 0.3];
     let kv = vec![0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0];
     let tau = vec![0.0, 0.05, 0.1, 0.2, 0.3];
-    let off = Model {
-        delay: 0.0,
-        kpos: 1.0,
-        v_max: 10.0,
-        shape_a: INF,
-        shape_j: INF,
-        kv: 2.0,
-        ki: 0.0,
-        a_max: INF,
-        tau: 0.0,
-        drag: 0.0,
-        kt: 0.0,
-    };
+    let off = Model::OFF;
     vec![
         Family {
             name: "first-order",
@@ -1085,7 +1096,7 @@ fn figures(runs: &[Run], vel_models: &[(String, Model)], pos_models: &[(String, 
 }
 
 fn parse_model(s: &str) -> Result<Model, String> {
-    let mut m = Model::SITL_NOW;
+    let mut m = Model::OFF;
     for kv in s.split(',').filter(|x| !x.is_empty()) {
         let (k, v) = kv.split_once('=').ok_or(format!("bad parameter {kv}"))?;
         if !Model::NAMES.contains(&k) {
