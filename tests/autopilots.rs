@@ -10,9 +10,10 @@
 
 use crate::require;
 use proto::autopilot::Flavour;
+use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::Duration;
 
@@ -70,6 +71,8 @@ impl Instance {
 pub struct Autopilots {
     pub flavour: Flavour,
     pub instances: Vec<Instance>,
+    /// The shell that ran the start script and stays, as the instances' parent, until they end.
+    parent: std::process::Child,
     _turn: MutexGuard<'static, ()>,
 }
 
@@ -119,8 +122,17 @@ impl Autopilots {
             unique()
         ));
         std::fs::create_dir_all(&work).expect("create the autopilots' work directory");
-        let mut cmd = Command::new(&script);
-        cmd.arg(n.to_string()).arg(&work);
+        // ArduPilot's SITL exits when the process that started it dies, and the start script
+        // starts each instance as its own child and then returns: instances that look at their
+        // parent after the script has gone exit at boot (seen here: one or two of three, at
+        // random). So the script runs inside a shell that then waits, as their parent, for as
+        // long as they live.
+        let mut cmd = Command::new("bash");
+        cmd.arg("-c")
+            .arg(r#". "$0" "$@"; wait"#)
+            .arg(&script)
+            .arg(n.to_string())
+            .arg(&work);
         if flavour == Flavour::ArduPilot {
             cmd.arg(ARDUPILOT_BASE_PORT.to_string())
                 .arg(speedup.to_string());
@@ -131,15 +143,17 @@ impl Autopilots {
             let path = std::env::var("PATH").unwrap_or_default();
             cmd.env("PATH", format!("{}:{path}", shim.display()));
         }
-        let out = cmd.output().expect("run the autopilot start script");
-        assert!(
-            out.status.success(),
-            "{} failed: {}",
-            script.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let instances = String::from_utf8_lossy(&out.stdout)
+        let mut parent = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("run the autopilot start script");
+        let stdout = parent.stdout.take().expect("the script's output");
+        let instances = BufReader::new(stdout)
             .lines()
+            .take(n)
+            .map_while(Result::ok)
             .filter_map(|l| {
                 let mut f = l.split_whitespace();
                 let i: usize = f.next()?.parse().ok()?;
@@ -165,6 +179,7 @@ impl Autopilots {
         Some(Autopilots {
             flavour,
             instances,
+            parent,
             _turn: turn,
         })
     }
@@ -208,6 +223,8 @@ impl Drop for Autopilots {
         for i in &self.instances {
             signal(i.pid, "KILL");
         }
+        let _ = self.parent.kill();
+        let _ = self.parent.wait();
         // Let the ports go before the next set binds them.
         std::thread::sleep(Duration::from_millis(500));
     }

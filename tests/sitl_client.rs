@@ -219,18 +219,23 @@ impl Client {
     /// request with the message), as MAVSDK does before it calls a vehicle healthy.
     pub fn wait_ready(&self, secs: f64) -> bool {
         let end = Instant::now() + self.wall(secs);
-        while Instant::now() < end {
+        let answered = |id: u32| {
             let mark = self.mark();
             let _ = self.command(
                 MavCmd::MAV_CMD_REQUEST_MESSAGE,
-                [HOME_POSITION_DATA::ID as f32, 0., 0., 0., 0., 0., 0.],
+                [id as f32, 0., 0., 0., 0., 0., 0.],
             );
-            if self
-                .wait_for(mark, 0.5, |m| matches!(m, MavMessage::HOME_POSITION(_)))
-                .is_some()
-            {
+            self.wait_for(mark, 0.5, |m| m.message_id() == id).is_some()
+        };
+        while Instant::now() < end {
+            // ArduPilot has a home (EKF origin) some 20 s before its EKF uses GPS; only then does
+            // it report positions and allow arming. A one-off request asks without starting a
+            // stream.
+            let position = self.flavour() == Flavour::Px4 || answered(LOCAL_POSITION_NED_DATA::ID);
+            if position && answered(HOME_POSITION_DATA::ID) {
                 return true;
             }
+            std::thread::sleep(self.wall(0.5));
         }
         false
     }

@@ -4,6 +4,7 @@
 
 use proto::controller::{Command, Controller, UavState};
 use proto::params::UpdateOrder;
+use proto::safety::{Safety, SafetyFilter};
 use proto::scenario::Scenario;
 use proto::vshape::leader_index;
 use proto::{Vec2, World};
@@ -29,6 +30,9 @@ pub struct Stepper {
     max_steps: u64,
     dt: f64,
     order: UpdateOrder,
+    safety: Option<Safety>,
+    positions: Vec<Vec2>,
+    speeds: Vec<Vec2>,
     step: u64,
 }
 
@@ -43,6 +47,19 @@ impl Stepper {
             max_steps: scenario.run.max_steps,
             dt: scenario.run.dt,
             order: scenario.params.profile.update,
+            safety: {
+                let p = &scenario.params;
+                p.profile.safety_filter.then(|| {
+                    Safety::new(SafetyFilter {
+                        r_safe: p.r_a + p.profile.safety_margin,
+                        clearance: p.profile.safety_clearance,
+                        tau: p.profile.safety_time_constant,
+                        v_max: p.v_max,
+                    })
+                })
+            },
+            positions: Vec::new(),
+            speeds: Vec::new(),
             step: 0,
         }
     }
@@ -115,6 +132,16 @@ impl Stepper {
             UpdateOrder::Synchronous => {
                 self.controller
                     .commands(states, &self.world, self.goal, commands);
+                if let Some(safety) = &mut self.safety {
+                    self.positions.clear();
+                    self.positions.extend(states.iter().map(|s| s.p));
+                    self.speeds.clear();
+                    self.speeds.extend(commands.iter().map(|c| c.u));
+                    safety.apply(&self.positions, &mut self.speeds, &self.world);
+                    for (c, &u) in commands.iter_mut().zip(&self.speeds) {
+                        c.u = u;
+                    }
+                }
                 for (s, c) in states.iter_mut().zip(commands.iter()) {
                     s.advance(c.u, self.dt);
                 }
@@ -122,7 +149,12 @@ impl Stepper {
             UpdateOrder::Sequential => {
                 commands.clear();
                 for i in 0..states.len() {
-                    let c = self.controller.command(i, states, &self.world, self.goal);
+                    let mut c = self.controller.command(i, states, &self.world, self.goal);
+                    if let Some(safety) = &self.safety {
+                        self.positions.clear();
+                        self.positions.extend(states.iter().map(|s| s.p));
+                        c.u = safety.apply_one(i, &self.positions, c.u, &self.world);
+                    }
                     states[i].advance(c.u, self.dt);
                     commands.push(c);
                 }

@@ -13,6 +13,7 @@ pub mod geom;
 pub mod grid;
 pub mod link;
 pub mod params;
+pub mod safety;
 pub mod scenario;
 pub mod seq;
 pub mod start;

@@ -77,6 +77,13 @@ pub struct Profile {
     pub goal_deadband: f64,
     /// Multiplies k_o; the published code hard-codes 1/2.
     pub obstacle_gain_factor: f64,
+    /// The safety filter after the behaviour stack (`proto::safety`): no pair closes below
+    /// r_a + `safety_margin`, no UAV below `safety_clearance` of an obstacle, faster than the
+    /// gap closes in `safety_time_constant`.
+    pub safety_filter: bool,
+    pub safety_margin: f64,
+    pub safety_clearance: f64,
+    pub safety_time_constant: f64,
 }
 
 impl Default for Profile {
@@ -92,6 +99,10 @@ impl Default for Profile {
             goal_speed_limit: Some(1.5),
             goal_deadband: 0.0,
             obstacle_gain_factor: 1.0,
+            safety_filter: true,
+            safety_margin: 0.05,
+            safety_clearance: 0.1,
+            safety_time_constant: 0.25,
         }
     }
 }
@@ -109,6 +120,8 @@ impl Profile {
             goal_speed_limit: Some(1.0),
             goal_deadband: 0.1,
             obstacle_gain_factor: 0.5,
+            safety_filter: false,
+            ..Self::default()
         }
     }
 

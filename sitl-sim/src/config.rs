@@ -105,7 +105,7 @@ impl SimConfig {
                 Flavour::Px4 => GeoPoint::PX4_DEFAULT,
                 Flavour::ArduPilot => GeoPoint::ARDUPILOT_DEFAULT,
             },
-            model: ModelParams::default(),
+            model: ModelParams::of(flavour),
             boot_delay: None,
             physics_dt: Duration::from_micros(2500),
             bind_host: IpAddr::V4(Ipv4Addr::LOCALHOST),

@@ -23,4 +23,4 @@ pub mod wire;
 pub use driver::{PortMap, Sim, SimConfig, SimError, SimHandle, TimeMode, VehiclePorts};
 pub use faults::FaultSpec;
 pub use fleet::{CollisionEvent, CollisionKind, Summary};
-pub use vehicle::{GeoPoint, ModelParams, Stream, Vehicle, VehicleConfig};
+pub use vehicle::{GeoPoint, ModelParams, Response, Stream, Vehicle, VehicleConfig};

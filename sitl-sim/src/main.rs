@@ -162,17 +162,23 @@ fn build(args: &Args) -> Result<SimConfig> {
     if let Some(b) = args.boot_delay {
         cfg.boot_delay = Some(secs(b, "--boot-delay")?);
     }
-    if let Some(t) = args.tau {
-        if !(t >= 0.0 && t.is_finite()) {
-            bail!("--tau must be >= 0 (got {t})");
+    if args.tau.is_some() || args.accel_max.is_some() {
+        let tau = args.tau.unwrap_or(0.5);
+        let a = args.accel_max.unwrap_or(3.0);
+        if !(tau >= 0.0 && tau.is_finite()) {
+            bail!("--tau must be a number of seconds >= 0 (got {tau})");
         }
-        cfg.model.tau = t;
-    }
-    if let Some(a) = args.accel_max {
         if a.is_nan() || a <= 0.0 {
             bail!("--accel-max must be > 0 (got {a})");
         }
-        cfg.model.a_max = a;
+        cfg.model = if tau == 0.0 {
+            sitl_sim::ModelParams::ideal(cfg.model.v_max_h)
+        } else {
+            sitl_sim::ModelParams {
+                horizontal: sitl_sim::Response::first_order(tau, a),
+                ..cfg.model
+            }
+        };
     }
     if let Some(v) = args.v_max {
         if !(v > 0.0 && v.is_finite()) {

@@ -93,12 +93,7 @@ impl RigOptions {
             cfg.shared_port = Some(0);
         }
         if self.ideal {
-            cfg.model = ModelParams {
-                tau: 0.0,
-                a_max: f64::INFINITY,
-                v_max_h: cfg.model.v_max_h.max(scenario.params.v_max),
-                ..cfg.model
-            };
+            cfg.model = ModelParams::ideal(scenario.params.v_max);
         }
         cfg.time = if self.lockstep {
             TimeMode::Lockstep {

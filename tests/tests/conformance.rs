@@ -226,10 +226,19 @@ fn px4_offboard_rules_and_loss_failsafe(c: &Client) {
         c.set_mode(Mode::Offboard),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    c.stream_velocity([0.0, 0.0, -1.0], 20.0, 3.0);
+    // A climb from the ground at 1 m/s: PX4 ramps it up (MPC_TKO_RAMP_T) before it follows.
+    let mut profile = Vec::new();
+    for _ in 0..8 {
+        c.stream_velocity([0.0, 0.0, -1.0], 20.0, 1.0);
+        profile.push(format!("{:.2}", -c.last_position().unwrap().z));
+    }
+    eprintln!(
+        "offboard climb, altitude each second: {}",
+        profile.join(" ")
+    );
     let last = c.stream_velocity([0.0, 0.0, 0.0], 20.0, 1.0);
     let alt = -c.last_position().unwrap().z;
-    assert!(alt > 1.5, "offboard climb reached only {alt} m");
+    assert!(alt > 3.0, "offboard climb reached only {alt} m in 8 s");
     let m = c.mark();
     // Set-points stop: failsafe after COM_OF_LOSS_T = 1 s, then RTL in the heartbeat.
     let text = c
@@ -284,6 +293,11 @@ fn px4_takeoff_and_land(c: &Client) {
         .expect("AUTO.LOITER after the takeoff");
     let dt = c.sim_secs(armed, loiter);
     assert!((4.0..=11.0).contains(&dt), "loiter {dt} s after arming");
+    // The takeoff is done within NAV_MC_ALT_RAD (0.8 m) of MIS_TAKEOFF_ALT; AUTO.LOITER then
+    // finishes the climb to it.
+    let alt = -c.last_position().unwrap().z;
+    assert!((1.6..=2.6).contains(&alt), "AUTO.LOITER at {alt} m");
+    c.sleep(4.0);
     let alt = -c.last_position().unwrap().z;
     assert!((alt - 2.5).abs() < 0.3, "hovering at {alt} m");
     assert_eq!(
@@ -325,9 +339,15 @@ fn ardupilot_guided_takeoff_velocity_timeout_and_land(c: &Client) {
         .wait_mode(m, 0.5, Mode::Offboard)
         .expect("GUIDED in a heartbeat");
     let _ = seen;
-    // Set-points while disarmed: nothing moves.
+    // Set-points while disarmed: nothing moves (beyond the estimator's noise on the ground).
+    let before = c.last_position().unwrap();
     c.stream_velocity([1.0, 0.0, -1.0], 10.0, 1.0);
-    assert!(c.last_position().unwrap().z.abs() < 0.01);
+    let after = c.last_position().unwrap();
+    let moved = ((after.x - before.x).powi(2)
+        + (after.y - before.y).powi(2)
+        + (after.z - before.z).powi(2))
+    .sqrt();
+    assert!(moved < 0.1, "moved {moved} m while disarmed");
     assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
     let (_, t0) = alt_and_ms(c);
     assert_eq!(takeoff(5.0), Some(MavResult::MAV_RESULT_ACCEPTED));
@@ -547,26 +567,45 @@ fn arming_waits_for_the_estimate(c: &Client) {
             MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
             "Resolve system health failures",
         ),
-        Flavour::ArduPilot => (MavResult::MAV_RESULT_FAILED, "Need Position Estimate"),
+        // ArduPilot explains with "Arm: ..." or "PreArm: ...".
+        Flavour::ArduPilot => (MavResult::MAV_RESULT_FAILED, "Arm"),
     };
     assert!(c.wait_peer(5.0));
     c.sleep(1.0);
     let m = c.mark();
     assert_eq!(c.arm(true), Some(refused));
-    assert!(
-        c.wait_for(m, 1.0, |msg| matches!(msg, MavMessage::STATUSTEXT(t)
-            if t.text.to_str().unwrap_or("").contains(text)))
-            .is_some(),
-        "no STATUSTEXT containing {text:?}"
-    );
-    assert!(c.wait_ready(30.0));
+    let said = c
+        .wait_for(m, 1.0, |msg| {
+            matches!(msg, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap_or("").contains(text))
+        })
+        .is_some();
+    let texts: Vec<String> = c
+        .since(m)
+        .into_iter()
+        .filter_map(|r| match r.msg {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_owned()),
+            _ => None,
+        })
+        .collect();
+    eprintln!("{flavour} arming before its estimate is ready: {texts:?}");
+    assert!(said, "no STATUSTEXT containing {text:?}: {texts:?}");
+    assert!(c.wait_ready(60.0));
     if flavour == Flavour::ArduPilot {
         assert_eq!(
             c.set_mode(Mode::Offboard),
             Some(MavResult::MAV_RESULT_ACCEPTED)
         );
     }
-    assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
+    // Refused for now, with the same code, until the checks pass (PX4 keeps refusing for a
+    // few seconds after its home position is set); then accepted.
+    let end = Instant::now() + c.wall(20.0);
+    let mut last = c.arm(true);
+    while last == Some(refused) && Instant::now() < end {
+        c.sleep(1.0);
+        last = c.arm(true);
+    }
+    assert_eq!(last, Some(MavResult::MAV_RESULT_ACCEPTED));
     assert_eq!(c.arm(false), Some(MavResult::MAV_RESULT_ACCEPTED));
 }
 

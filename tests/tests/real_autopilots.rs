@@ -162,6 +162,57 @@ fn assert_safe_at_goal(f: &Flight, ap: &Autopilots) {
     assert!(f.out.join("timing.json").exists());
 }
 
+/// The bundled SITL of the same flavour, in memory, flies the same scenario as `f` did on the
+/// real autopilots: same outcome, closest pair and least clearance within 0.1 m, formation time
+/// within 20 %.
+fn assert_bundled_sitl_agrees(f: &Flight, ap: &Autopilots) {
+    let dir = f.out.parent().unwrap();
+    let file = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "toml"))
+        .unwrap();
+    let out = dir.join("bundled");
+    let o = Command::new(companion_binary())
+        .arg("fly")
+        .arg(&file)
+        .args([
+            "--sitl",
+            "--sitl-flavour",
+            ap.flavour.name(),
+            "--in-memory",
+            "--no-plots",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let g = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    let line = |k: &str| format!("{k}: real {:.3}, bundled {:.3}", g(&f.summary, k), g(&b, k));
+    eprintln!(
+        "bundled {} against real: {}; {}; {}",
+        ap.flavour,
+        line("sim_time_s"),
+        line("min_pair_distance_after_start"),
+        line("min_obstacle_clearance")
+    );
+    assert_eq!(
+        o.status.code(),
+        f.code,
+        "same outcome: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for k in ["min_pair_distance_after_start", "min_obstacle_clearance"] {
+        assert!((g(&f.summary, k) - g(&b, k)).abs() < 0.1, "{}", line(k));
+    }
+    let (tr, tb) = (g(&f.summary, "sim_time_s"), g(&b, "sim_time_s"));
+    assert!((tb / tr - 1.0).abs() < 0.2, "{}", line("sim_time_s"));
+}
+
 /// Every vehicle reported `what` after `marker` in the log.
 fn all_say(f: &Flight, marker: &str, what: impl Fn(u8) -> String, systems: &[u8]) {
     let after = f.after(marker);
@@ -186,6 +237,7 @@ fn px4_three_vehicles_pass_safely_and_land() {
     };
     let f = fly("px4-land", &ap, "", &["--land"], |_, _| {});
     assert_safe_at_goal(&f, &ap);
+    assert_bundled_sitl_agrees(&f, &ap);
     all_say(
         &f,
         "reached the goal",
@@ -201,6 +253,7 @@ fn ardupilot_three_vehicles_pass_safely_and_hold() {
     };
     let f = fly("ardupilot", &ap, "", &[], |_, _| {});
     assert_safe_at_goal(&f, &ap);
+    assert_bundled_sitl_agrees(&f, &ap);
     all_say(
         &f,
         "reached the goal",

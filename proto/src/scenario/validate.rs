@@ -173,6 +173,9 @@ impl Validator<'_> {
             ));
         }
         self.positive("profile.obstacle_gain_factor", pr.obstacle_gain_factor)?;
+        self.positive("profile.safety_margin", pr.safety_margin)?;
+        self.positive("profile.safety_clearance", pr.safety_clearance)?;
+        self.positive("profile.safety_time_constant", pr.safety_time_constant)?;
         Ok(())
     }
 

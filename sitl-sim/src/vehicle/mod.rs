@@ -18,11 +18,13 @@ mod commands;
 mod modes;
 mod params;
 mod physics;
+pub mod response;
 mod setpoints;
 mod streams;
 mod telemetry;
 mod timers;
 
+pub use response::Response;
 pub use streams::Stream;
 
 use mavlink::Message;
@@ -34,7 +36,8 @@ use std::time::Duration;
 
 const EARTH_RADIUS_M: f64 = 6_378_137.0;
 
-/// The vehicle model: kinematics with limits and a first-order velocity response.
+/// The vehicle model: how it answers set-points horizontally (identified on the real
+/// autopilots), a first-order vertical response, and its limits.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ModelParams {
     /// Horizontal speed limit (m/s).
@@ -43,26 +46,58 @@ pub struct ModelParams {
     pub v_max_up: f64,
     /// Descent speed limit (m/s).
     pub v_max_down: f64,
-    /// Time constant of the velocity response (s); 0 makes the vehicle an ideal single
-    /// integrator (velocity equals the command at once).
-    pub tau: f64,
-    /// Acceleration limit (m/s^2); infinity for none.
-    pub a_max: f64,
+    /// The paper's single integrator: velocity equals the command at once, and a position +
+    /// velocity target is flown exactly along its path.
+    pub ideal: bool,
+    /// Horizontal response (ignored when `ideal`).
+    pub horizontal: Response,
+    /// Time constant of the vertical velocity response (s).
+    pub tau_z: f64,
+    /// Vertical acceleration limit (m/s^2).
+    pub a_max_z: f64,
     /// Yaw rate limit (rad/s).
     pub yaw_rate_max: f64,
-    /// Position loop gain (1/s) for position targets and holds.
+    /// Position gain (1/s) of the autopilot's own holds, takeoffs and landings, and of
+    /// vertical position targets.
     pub kp: f64,
 }
 
+impl ModelParams {
+    /// The model identified on this flavour's real SITL.
+    pub fn of(flavour: Flavour) -> Self {
+        Self {
+            horizontal: match flavour {
+                Flavour::Px4 => Response::PX4_SIH,
+                Flavour::ArduPilot => Response::ARDUCOPTER,
+            },
+            ..Self::default()
+        }
+    }
+
+    /// The paper's ideal single integrator, at least as fast as `v_max`.
+    pub fn ideal(v_max: f64) -> Self {
+        let d = Self::default();
+        Self {
+            ideal: true,
+            v_max_h: d.v_max_h.max(v_max),
+            tau_z: 0.0,
+            a_max_z: f64::INFINITY,
+            ..d
+        }
+    }
+}
+
 impl Default for ModelParams {
+    /// The generic first-order model (velocity lag 0.5 s, 3 m/s^2).
     fn default() -> Self {
         Self {
             v_max_h: 10.0,
             v_max_up: 3.0,
             v_max_down: 1.5,
-            // Observed on ArduPilot: 90 % of a commanded speed after 1.2 s.
-            tau: 0.5,
-            a_max: 3.0,
+            ideal: false,
+            horizontal: Response::first_order(0.5, 3.0),
+            tau_z: 0.5,
+            a_max_z: 3.0,
             yaw_rate_max: 1.0,
             kp: 1.0,
         }
@@ -129,7 +164,7 @@ impl VehicleConfig {
                 Flavour::Px4 => GeoPoint::PX4_DEFAULT,
                 Flavour::ArduPilot => GeoPoint::ARDUPILOT_DEFAULT,
             },
-            model: ModelParams::default(),
+            model: ModelParams::of(flavour),
             physics_dt: Duration::from_micros(2500),
             boot_delay: match flavour {
                 // Observed: PX4 refuses arming for 3-4 s after boot.
@@ -243,6 +278,12 @@ pub struct Vehicle {
     streams: [(Option<Duration>, Duration); 7],
     outbox: VecDeque<MavMessage>,
     stats: VehicleStats,
+    /// The controls the physics has yet to see, with the time each was set: the response's
+    /// delay between a set-point and its first effect.
+    pending: VecDeque<(Duration, Control)>,
+    /// The control the physics flies now (`control`, `delay` ago).
+    applied: Control,
+    response: response::ResponseState,
 }
 
 impl Vehicle {
@@ -288,6 +329,9 @@ impl Vehicle {
             streams,
             outbox: VecDeque::new(),
             stats: VehicleStats::default(),
+            pending: VecDeque::new(),
+            applied: Control::Ground,
+            response: response::ResponseState::default(),
         }
     }
 

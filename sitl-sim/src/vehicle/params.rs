@@ -15,6 +15,9 @@ pub(super) struct Profile {
     pub(super) takeoff_ramp: Duration,
     /// PX4 MIS_TAKEOFF_ALT (m).
     pub(super) default_takeoff_alt: f64,
+    /// A takeoff counts as done this close below its altitude (PX4 NAV_MC_ALT_RAD); the hold
+    /// that follows finishes the climb.
+    pub(super) takeoff_done_within: f64,
     pub(super) land_speed: f64,
     /// Time on the ground after touchdown before the automatic disarm.
     pub(super) land_disarm_delay: Duration,
@@ -37,6 +40,7 @@ impl Profile {
                 takeoff_speed: 1.5,
                 takeoff_ramp: Duration::from_secs(3),
                 default_takeoff_alt: 2.5,
+                takeoff_done_within: 0.8,
                 land_speed: 0.7,
                 land_disarm_delay: Duration::from_secs(2),
                 preflight_disarm: Duration::from_secs(10),
@@ -51,6 +55,7 @@ impl Profile {
                 takeoff_speed: 1.8,
                 takeoff_ramp: Duration::ZERO,
                 default_takeoff_alt: 0.0,
+                takeoff_done_within: 0.1,
                 land_speed: 0.5,
                 land_disarm_delay: Duration::from_secs(3),
                 preflight_disarm: Duration::from_secs(10),

@@ -1,17 +1,9 @@
 //! Dynamics apart from protocol, so the trajectory depends only on the commands and their times.
 
+use super::response::{Demand, ResponseState, limit};
 use super::{Control, RtlPhase, Vehicle, YawCmd};
 use proto::autopilot::{Flavour, Mode};
 use std::time::Duration;
-
-fn clamp_norm2(v: [f64; 2], max: f64) -> [f64; 2] {
-    let n = v[0].hypot(v[1]);
-    if n > max && n > 0.0 {
-        [v[0] * max / n, v[1] * max / n]
-    } else {
-        v
-    }
-}
 
 fn wrap_pi(a: f64) -> f64 {
     let mut a = a % std::f64::consts::TAU;
@@ -21,6 +13,39 @@ fn wrap_pi(a: f64) -> f64 {
         a += std::f64::consts::TAU;
     }
     a
+}
+
+/// What a control asks of the vehicle: the horizontal demand and a vertical velocity.
+struct Ask {
+    h: Demand,
+    vz: f64,
+    /// A position + velocity path on both horizontal axes, set at this time (for the ideal
+    /// vehicle, which flies it exactly).
+    path_since: Option<Duration>,
+}
+
+impl Ask {
+    fn still() -> Self {
+        Ask {
+            h: Demand {
+                pos: None,
+                vel: [0.0; 2],
+            },
+            vz: 0.0,
+            path_since: None,
+        }
+    }
+
+    fn at(xy: [f64; 2], vz: f64) -> Self {
+        Ask {
+            h: Demand {
+                pos: Some(xy),
+                vel: [0.0; 2],
+            },
+            vz,
+            path_since: None,
+        }
+    }
 }
 
 impl Vehicle {
@@ -38,88 +63,123 @@ impl Vehicle {
         }
     }
 
-    /// The velocity the controller asks for, before the vehicle's response.
-    fn velocity_command(&mut self) -> [f64; 3] {
+    /// The control the physics flies now: every control takes effect the response's delay
+    /// after it was set.
+    fn update_applied(&mut self) {
+        let last = self.pending.back().map_or(self.applied, |(_, c)| *c);
+        if last != self.control {
+            self.pending.push_back((self.t, self.control));
+        }
         let m = self.cfg.model;
-        let kp = m.kp;
+        let delay = if m.ideal {
+            Duration::ZERO
+        } else {
+            Duration::from_secs_f64(m.horizontal.delay.max(0.0))
+        };
+        while let Some(&(at, c)) = self.pending.front() {
+            if at + delay > self.t {
+                break;
+            }
+            self.applied = c;
+            self.pending.pop_front();
+        }
+    }
+
+    /// What control `c` asks for, given where the vehicle is.
+    fn ask(&self, c: Control) -> Ask {
+        let kp = self.cfg.model.kp;
         let p = self.pos;
-        let toward =
-            |target: [f64; 3]| -> [f64; 3] { std::array::from_fn(|i| kp * (target[i] - p[i])) };
-        match self.control {
-            Control::Ground | Control::Fall => [0.0; 3],
-            Control::Hold(t) => toward(t),
-            Control::Velocity(v) => v,
+        let hold_z = |z: f64| kp * (z - p[2]);
+        match c {
+            Control::Ground | Control::Fall => Ask::still(),
+            Control::Hold(t) => Ask::at([t[0], t[1]], hold_z(t[2])),
+            Control::Velocity(v) => Ask {
+                h: Demand {
+                    pos: None,
+                    vel: [v[0], v[1]],
+                },
+                vz: v[2],
+                path_since: None,
+            },
             Control::Target { pos, vel, since } => {
-                // The ideal vehicle is on the path at the end of this physics step; a real
-                // one closes the gap with its position loop.
-                let ideal = m.tau == 0.0 && m.a_max.is_infinite();
-                let dt = self.cfg.physics_dt.as_secs_f64();
-                let ahead = (self.t + self.cfg.physics_dt)
-                    .saturating_sub(since)
-                    .as_secs_f64();
-                std::array::from_fn(|i| {
-                    let ff = vel[i].unwrap_or(0.0);
-                    match pos[i] {
-                        Some(q) if ideal => (q + ff * ahead - p[i]) / dt,
-                        Some(q) => kp * (q - p[i]) + ff,
-                        None => ff,
+                let ff = |i: usize| vel[i].unwrap_or(0.0);
+                let vz = match pos[2] {
+                    Some(z) => hold_z(z) + ff(2),
+                    None => ff(2),
+                };
+                match (pos[0], pos[1]) {
+                    (Some(x), Some(y)) => Ask {
+                        h: Demand {
+                            pos: Some([x, y]),
+                            vel: [ff(0), ff(1)],
+                        },
+                        vz,
+                        path_since: Some(since),
+                    },
+                    // PX4 mixes axes: a position on one horizontal axis only is flown as a
+                    // velocity towards it.
+                    _ => {
+                        let kpos = self.cfg.model.horizontal.kpos;
+                        let axis = |i: usize| match pos[i] {
+                            Some(q) => ff(i) + kpos * (q - p[i]),
+                            None => ff(i),
+                        };
+                        Ask {
+                            h: Demand {
+                                pos: None,
+                                vel: [axis(0), axis(1)],
+                            },
+                            vz,
+                            path_since: None,
+                        }
                     }
-                })
+                }
             }
             Control::Takeoff { alt, xy, lift_at } => {
                 if self.t < lift_at {
-                    [0.0; 3]
+                    return Ask::still();
+                }
+                // PX4 ramps the climb rate up over MPC_TKO_RAMP_T.
+                let ramp = if self.prof.takeoff_ramp.is_zero() {
+                    1.0
                 } else {
-                    let mut v = toward([xy[0], xy[1], -alt]);
-                    // PX4 ramps the climb rate up over MPC_TKO_RAMP_T.
-                    let ramp = if self.prof.takeoff_ramp.is_zero() {
-                        1.0
-                    } else {
-                        ((self.t - lift_at).as_secs_f64() / self.prof.takeoff_ramp.as_secs_f64())
-                            .min(1.0)
-                    };
-                    let limit = (self.prof.takeoff_speed * ramp).max(0.1);
-                    v[2] = (kp * (-alt - p[2])).max(-limit);
-                    v
-                }
+                    ((self.t - lift_at).as_secs_f64() / self.prof.takeoff_ramp.as_secs_f64())
+                        .min(1.0)
+                };
+                let limit = (self.prof.takeoff_speed * ramp).max(0.1);
+                Ask::at(xy, hold_z(-alt).max(-limit))
             }
-            Control::Land { xy } => {
-                let mut v = toward([xy[0], xy[1], 0.0]);
-                v[2] = self.prof.land_speed;
-                v
-            }
+            Control::Land { xy } => Ask::at(xy, self.prof.land_speed),
             Control::Rtl { alt, phase } => match phase {
-                RtlPhase::Climb => {
-                    let mut v = [0.0; 3];
-                    v[2] = (kp * (-alt - p[2])).max(-self.prof.takeoff_speed);
-                    v
-                }
-                RtlPhase::Return => {
-                    let h = clamp_norm2([-kp * p[0], -kp * p[1]], self.prof.cruise_speed);
-                    [h[0], h[1], kp * (-alt - p[2])]
-                }
-                RtlPhase::Land => {
-                    let mut v = toward([0.0, 0.0, 0.0]);
-                    v[2] = self.prof.land_speed;
-                    v
-                }
+                RtlPhase::Climb => Ask {
+                    vz: hold_z(-alt).max(-self.prof.takeoff_speed),
+                    ..Ask::still()
+                },
+                RtlPhase::Return => Ask {
+                    h: Demand {
+                        pos: None,
+                        vel: limit([-kp * p[0], -kp * p[1]], self.prof.cruise_speed),
+                    },
+                    vz: hold_z(-alt),
+                    path_since: None,
+                },
+                RtlPhase::Land => Ask::at([0.0, 0.0], self.prof.land_speed),
             },
         }
     }
 
-    fn step(&mut self, dt: f64) {
-        let t = self.t;
-        let m = self.cfg.model;
-        // Phase transitions that physics triggers.
+    /// Phase changes that physics triggers: a takeoff at height, RTL's climb and return done.
+    fn physical_transitions(&mut self) {
         match self.control {
-            Control::Takeoff { alt, xy, .. } if -self.pos[2] >= alt - 0.1 => {
-                let hold = [xy[0], xy[1], -alt];
-                self.control = Control::Hold(hold);
+            Control::Takeoff { alt, xy, .. }
+                if -self.pos[2] >= alt - self.prof.takeoff_done_within =>
+            {
+                self.control = Control::Hold([xy[0], xy[1], -alt]);
                 if self.cfg.flavour == Flavour::Px4 && self.mode == Mode::Takeoff {
                     self.mode = Mode::Loiter;
                     tracing::info!(
                         sys = self.cfg.system_id,
-                        t = t.as_secs_f64(),
+                        t = self.t.as_secs_f64(),
                         "takeoff complete"
                     );
                 }
@@ -144,24 +204,61 @@ impl Vehicle {
             }
             _ => {}
         }
-        let mut cmd = self.velocity_command();
+    }
+
+    /// Horizontal acceleration for one step of `dt`.
+    fn horizontal(&mut self, ask: &Ask, dt: f64) -> [f64; 2] {
+        let m = self.cfg.model;
+        let p = [self.pos[0], self.pos[1]];
+        let v = [self.vel[0], self.vel[1]];
+        if !m.ideal {
+            return self
+                .response
+                .step(&m.horizontal, ask.h, m.v_max_h, p, v, dt);
+        }
+        // The ideal vehicle: velocity equals the command at once; on a position + velocity
+        // path it is on the path at the end of this step.
+        let want = match (ask.h.pos, ask.path_since) {
+            (Some(q), Some(since)) => {
+                let ahead = (self.t + self.cfg.physics_dt)
+                    .saturating_sub(since)
+                    .as_secs_f64();
+                std::array::from_fn(|i| (q[i] + ask.h.vel[i] * ahead - p[i]) / dt)
+            }
+            (Some(q), None) => {
+                let u = std::array::from_fn(|i| ask.h.vel[i] + m.kp * (q[i] - p[i]));
+                limit(u, m.v_max_h)
+            }
+            (None, _) => limit(ask.h.vel, m.v_max_h),
+        };
+        std::array::from_fn(|i| (want[i] - v[i]) / dt)
+    }
+
+    fn step(&mut self, dt: f64) {
+        let t = self.t;
+        let m = self.cfg.model;
+        self.physical_transitions();
+        self.update_applied();
+        let mut ask = self.ask(self.applied);
         // Motors need a moment after arming before they can lift the vehicle (PX4
         // COM_SPOOLUP_TIME); takeoffs carry their own spool-up.
         let spooling = self.on_ground
             && self.t < self.armed_at + Duration::from_secs(1)
-            && !matches!(self.control, Control::Takeoff { .. });
+            && !matches!(self.applied, Control::Takeoff { .. });
         if !self.armed || spooling {
-            cmd = [0.0; 3];
+            ask = Ask::still();
         }
-        let h = clamp_norm2([cmd[0], cmd[1]], m.v_max_h);
-        cmd = [h[0], h[1], cmd[2].clamp(-m.v_max_up, m.v_max_down)];
-        if matches!(self.control, Control::Fall) {
-            cmd = [0.0, 0.0, 10.0];
+        ask.vz = ask.vz.clamp(-m.v_max_up, m.v_max_down);
+        if matches!(self.applied, Control::Fall) || matches!(self.control, Control::Fall) {
+            ask = Ask {
+                vz: 10.0,
+                ..Ask::still()
+            };
         }
 
         if self.on_ground {
             // Lift off only when armed and asked to climb.
-            if self.armed && cmd[2] < -0.05 {
+            if self.armed && ask.vz < -0.05 {
                 self.on_ground = false;
                 self.took_off = true;
                 self.touchdown_at = None;
@@ -170,26 +267,23 @@ impl Vehicle {
                 self.acc = [0.0; 3];
                 self.pos[2] = 0.0;
                 self.yaw_rate = 0.0;
+                self.response =
+                    ResponseState::settled(&m.horizontal, [self.pos[0], self.pos[1]], [0.0; 2]);
                 return;
             }
         }
 
-        let mut dv: [f64; 3] = if m.tau > 0.0 {
-            let k = (dt / m.tau).min(1.0);
-            std::array::from_fn(|i| (cmd[i] - self.vel[i]) * k)
+        let a_h = self.horizontal(&ask, dt);
+        let mut dvz = if m.tau_z > 0.0 {
+            (ask.vz - self.vel[2]) * (dt / m.tau_z).min(1.0)
         } else {
-            std::array::from_fn(|i| cmd[i] - self.vel[i])
+            ask.vz - self.vel[2]
         };
-        let n = (dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]).sqrt();
-        let lim = m.a_max * dt;
-        if n > lim && n > 0.0 {
-            for d in &mut dv {
-                *d *= lim / n;
-            }
-        }
-        for (i, d) in dv.iter().enumerate() {
-            self.acc[i] = d / dt;
-            self.vel[i] += d;
+        dvz = dvz.clamp(-m.a_max_z * dt, m.a_max_z * dt);
+        let acc = [a_h[0], a_h[1], dvz / dt];
+        for (i, a) in acc.iter().enumerate() {
+            self.acc[i] = *a;
+            self.vel[i] += a * dt;
             self.pos[i] += self.vel[i] * dt;
         }
 

@@ -80,9 +80,10 @@ fn ardupilot_velocity_response_and_guid_timeout() {
     r.run_for(1.6); // 2.8 s after the set-point
     assert!((r.speed_h() / cmd - 1.0).abs() < 0.02);
     assert!((r.alt() - 5.0).abs() < 0.05);
-    r.run_for(0.4); // 3.2 s
-    r.run_for(0.8); // 4.0 s
-    assert!(r.speed_h() < 0.2, "still {} m/s at 4.0 s", r.speed_h());
+    r.run_for(0.4); // 3.2 s: GUID_TIMEOUT has passed, the shaper brakes at 2.5 m/s^2
+    assert!(r.speed_h() > 0.9 * cmd, "{} m/s at 3.2 s", r.speed_h());
+    r.run_for(1.1); // 4.3 s
+    assert!(r.speed_h() < 0.2, "still {} m/s at 4.3 s", r.speed_h());
     assert_eq!(r.v.snapshot().mode, Mode::Offboard);
     r.run_for(5.0);
     assert!(r.speed_h() < 0.01);

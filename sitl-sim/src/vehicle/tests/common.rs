@@ -139,10 +139,9 @@ fn px4_mixes_axes_ardupilot_does_not() {
 }
 
 #[test]
-fn zero_tau_is_an_ideal_integrator() {
+fn the_ideal_model_is_a_single_integrator() {
     let mut cfg = VehicleConfig::new(Flavour::ArduPilot, 1);
-    cfg.model.tau = 0.0;
-    cfg.model.a_max = f64::INFINITY;
+    cfg.model = crate::ModelParams::ideal(2.0);
     let mut r = Rig::with(cfg);
     r.airborne(2.0);
     r.vel([1.0, 0.0, 0.0]);

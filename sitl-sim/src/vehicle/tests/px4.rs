@@ -139,14 +139,17 @@ fn px4_takeoff_disarmed_waits_then_climbs_to_loiter() {
         }
     }
     let dt = loiter_at.expect("reaches AUTO.LOITER").as_secs_f64();
-    assert!((5.0..=9.0).contains(&dt), "loiter {dt} s after arming");
-    assert!((r.alt() - 2.5).abs() < 0.15, "{}", r.alt());
+    assert!((4.0..=9.0).contains(&dt), "loiter {dt} s after arming");
+    // Done within NAV_MC_ALT_RAD (0.8 m) of the takeoff altitude, as the real PX4; the hold
+    // finishes the climb.
+    assert!((1.6..=2.6).contains(&r.alt()), "{}", r.alt());
     let mut peak: f64 = 0.0;
     for _ in 0..500 {
         r.run_for(0.01);
         peak = peak.max(r.alt());
     }
     assert!(peak < 2.6, "overshoot to {peak} m");
+    assert!((r.alt() - 2.5).abs() < 0.15, "{}", r.alt());
     // NAV_LAND is accepted even disarmed, and here lands and disarms.
     assert_eq!(
         r.cmd(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]),

@@ -1,0 +1,223 @@
+//! A safety filter after the behaviour stack: each command is changed as little as it takes so
+//! that no pair closes below `r_a + margin`, and no UAV closes on an obstacle below
+//! `clearance`, faster than the gap can absorb.
+//!
+//! The paper's collision and reconfiguration terms are only repulsive near r_a, and with many
+//! UAVs in a narrow space the sum of attractive terms wins: offline, 50 UAVs through the
+//! narrow passage come to 0.25 m with 171 contacts. The filter is a discrete barrier: for a pair
+//! at distance `d` along the unit vector `n` from j to i, the separation rate
+//! `n . (u_i - u_j)` may not fall below `-(d - r_safe) / tau`; a UAV at clearance `c` from an
+//! obstacle (outward normal `n`) may not approach faster than `(c - clearance) / tau`. A
+//! violated pair constraint is split evenly between the two, an obstacle one is the UAV's own;
+//! a few sweeps over all constraints settle them (Gauss-Seidel), then the speed limit applies.
+//! Inactive constraints change nothing, so a formation that keeps its distances flies exactly
+//! the paper's commands.
+
+use crate::geom::{TINY, Vec2, pair_fallback, saturate};
+use crate::grid::pairs_within;
+use crate::world::{Gate, World};
+
+/// Sweeps over all constraints per step, at most; they stop once none is violated.
+const SWEEPS: usize = 24;
+/// A constraint violated by less than this (m/s) counts as met.
+const SLACK: f64 = 1e-6;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SafetyFilter {
+    /// Distance kept between two UAVs (m): r_a plus the profile's margin.
+    pub r_safe: f64,
+    /// Obstacle clearance kept (m).
+    pub clearance: f64,
+    /// Time in which a gap may be closed (s).
+    pub tau: f64,
+    pub v_max: f64,
+}
+
+/// The filter with its scratch space.
+#[derive(Clone, Debug)]
+pub struct Safety {
+    pub filter: SafetyFilter,
+    pairs: Vec<(usize, usize)>,
+}
+
+impl Safety {
+    pub fn new(filter: SafetyFilter) -> Self {
+        Self {
+            filter,
+            pairs: Vec::new(),
+        }
+    }
+
+    /// Beyond this distance a pair constraint cannot be active (speeds are at most v_max).
+    fn pair_range(&self) -> f64 {
+        self.filter.r_safe + 2.0 * self.filter.v_max * self.filter.tau
+    }
+
+    fn obstacle_range(&self) -> f64 {
+        self.filter.clearance + self.filter.v_max * self.filter.tau
+    }
+
+    /// Filters every UAV's command `u[i]` for UAVs at `p[i]` moving at the same time.
+    pub fn apply(&mut self, p: &[Vec2], u: &mut [Vec2], world: &World) {
+        let f = self.filter;
+        pairs_within(p, self.pair_range(), &mut self.pairs);
+        for _ in 0..SWEEPS {
+            let mut violated = false;
+            for &(i, j) in &self.pairs {
+                let (n, d) = separation(p, i, j);
+                let s = n.dot(&(u[i] - u[j]));
+                let min = -(d - f.r_safe) / f.tau;
+                if s < min - SLACK {
+                    violated = true;
+                    let half = n * (0.5 * (min - s));
+                    u[i] += half;
+                    u[j] -= half;
+                }
+            }
+            for (ui, &pi) in u.iter_mut().zip(p) {
+                let before = *ui;
+                *ui = self.keep_clear(pi, *ui, world);
+                violated |= *ui != before;
+            }
+            if !violated {
+                break;
+            }
+        }
+        for ui in u.iter_mut() {
+            *ui = saturate(*ui, f.v_max);
+        }
+    }
+
+    /// Filters UAV `i`'s command alone, the others taken as standing at `p` (the sequential
+    /// update, where the others have moved already or move later).
+    pub fn apply_one(&self, i: usize, p: &[Vec2], mut u: Vec2, world: &World) -> Vec2 {
+        let f = self.filter;
+        let range = self.pair_range();
+        for _ in 0..SWEEPS {
+            for j in 0..p.len() {
+                if j == i || (p[i] - p[j]).norm() >= range {
+                    continue;
+                }
+                let (n, d) = separation(p, i, j);
+                let min = -(d - f.r_safe) / f.tau;
+                let s = n.dot(&u);
+                if s < min {
+                    u += n * (min - s);
+                }
+            }
+            u = self.keep_clear(p[i], u, world);
+        }
+        saturate(u, f.v_max)
+    }
+
+    fn keep_clear(&self, p: Vec2, mut u: Vec2, world: &World) -> Vec2 {
+        let f = self.filter;
+        world.for_each_sensed(p, self.obstacle_range(), Gate::Strict, |b| {
+            let n = b.outward;
+            let min = -(b.signed_distance() - f.clearance) / f.tau;
+            let s = n.dot(&u);
+            if s < min {
+                u += n * (min - s);
+            }
+        });
+        u
+    }
+}
+
+/// Unit vector from UAV j to UAV i and their distance (a fixed direction when coincident).
+fn separation(p: &[Vec2], i: usize, j: usize) -> (Vec2, f64) {
+    let diff = p[i] - p[j];
+    let d = diff.norm();
+    if d > TINY {
+        (diff / d, d)
+    } else {
+        (pair_fallback(i, j), d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::v2;
+    use crate::world::narrow_passage;
+
+    fn filter() -> Safety {
+        Safety::new(SafetyFilter {
+            r_safe: 0.35,
+            clearance: 0.1,
+            tau: 0.25,
+            v_max: 2.0,
+        })
+    }
+
+    #[test]
+    fn far_apart_commands_pass_unchanged() {
+        let mut s = filter();
+        let p = [v2(0.0, 0.0), v2(5.0, 0.0)];
+        let mut u = [v2(1.0, 0.2), v2(-1.0, 0.3)];
+        let before = u;
+        s.apply(&p, &mut u, &World::default());
+        assert_eq!(u, before);
+    }
+
+    #[test]
+    fn a_head_on_pair_stops_closing_at_the_barrier() {
+        let mut s = filter();
+        let p = [v2(0.0, 0.0), v2(0.45, 0.0)];
+        let mut u = [v2(2.0, 0.0), v2(-2.0, 0.0)];
+        s.apply(&p, &mut u, &World::default());
+        // At 0.45 m they may close at (0.45 - 0.35) / 0.25 = 0.4 m/s, shared.
+        let closing = u[0].x - u[1].x;
+        assert!((closing - 0.4).abs() < 1e-9, "{u:?}");
+        assert!((u[0].x - 0.2).abs() < 1e-9 && (u[1].x + 0.2).abs() < 1e-9);
+        // Inside the barrier they separate.
+        let p = [v2(0.0, 0.0), v2(0.25, 0.0)];
+        let mut u = [Vec2::zeros(); 2];
+        s.apply(&p, &mut u, &World::default());
+        assert!(u[1].x - u[0].x > 0.0, "{u:?}");
+    }
+
+    #[test]
+    fn no_pair_ever_closes_below_the_barrier_in_a_crowd() {
+        // Forty UAVs all driven at one point: integrated at 20 ms, no pair gets below r_safe
+        // (less what one step of the v_max clip can take).
+        let mut s = filter();
+        let mut p: Vec<Vec2> = (0..40)
+            .map(|k| v2((k % 8) as f64 * 0.6, (k / 8) as f64 * 0.6))
+            .collect();
+        let w = World::default();
+        let target = v2(2.0, 1.2);
+        let mut worst = f64::INFINITY;
+        for _ in 0..400 {
+            let mut u: Vec<Vec2> = p
+                .iter()
+                .map(|q| saturate((target - q) * 2.0, 2.0))
+                .collect();
+            s.apply(&p, &mut u, &w);
+            for (q, v) in p.iter_mut().zip(&u) {
+                *q += v * 0.02;
+            }
+            for i in 0..p.len() {
+                for j in i + 1..p.len() {
+                    worst = worst.min((p[i] - p[j]).norm());
+                }
+            }
+        }
+        assert!(worst > 0.3, "closest pair {worst}");
+    }
+
+    #[test]
+    fn a_uav_flying_at_a_wall_stops_short_of_it() {
+        let s = filter();
+        let w = World::new(narrow_passage(0.7));
+        // In the corridor (y from 3.15 to 3.85), flying straight at the lower wall.
+        let mut p = v2(12.0, 3.5);
+        for _ in 0..200 {
+            let u = s.apply_one(0, &[p], v2(0.5, -2.0), &w);
+            p += u * 0.02;
+        }
+        let c = w.clearance(p);
+        assert!(c > 0.09, "clearance {c}");
+        assert!(p.x > 13.0, "still moving along the corridor: {p:?}");
+    }
+}
