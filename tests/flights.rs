@@ -2,7 +2,7 @@
 //! clock (most tests), or over UDP on loopback (the smoke tests).
 
 use crate::repo_path;
-use companion::fly::harness::{Tap, fly_in_memory_with};
+use companion::fly::harness::{Direction, Hooks, fly_in_memory_with};
 use companion::fly::{FlyOptions, FlyReport, Outcome, SitlOptions, fly};
 use proto::Scenario;
 use std::collections::HashMap;
@@ -27,20 +27,27 @@ fn options(name: &str, sc: Scenario, sitl: SitlOptions, land: bool) -> (FlyOptio
     (o, out)
 }
 
-/// A flight in memory (seed 1, landing at the end), every datagram shown to `tap`.
+/// A flight in memory (seed 1, landing at the end) with a test's hooks.
 pub fn memory_flight_with(
     name: &str,
     sc: Scenario,
     sitl: SitlOptions,
-    tap: &mut Tap<'_>,
-    interrupt_at: Option<Duration>,
+    hooks: Hooks<'_>,
 ) -> (FlyReport, PathBuf) {
     let (o, out) = options(name, sc, sitl, true);
-    (fly_in_memory_with(&o, tap, interrupt_at).unwrap(), out)
+    (fly_in_memory_with(&o, hooks).unwrap(), out)
 }
 
 pub fn memory_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
-    memory_flight_with(name, sc, sitl, &mut |_, _, _, _| true, None)
+    memory_flight_with(name, sc, sitl, Hooks::default())
+}
+
+/// Hooks that only tap.
+pub fn tapped<'a>(tap: impl FnMut(Duration, Direction, usize, &[u8]) -> bool + 'a) -> Hooks<'a> {
+    Hooks {
+        tap: Box::new(tap),
+        ..Hooks::default()
+    }
 }
 
 /// A flight over UDP on loopback against the SITL started in-process.

@@ -282,6 +282,72 @@ impl Mode {
     }
 }
 
+/// A readable name for any `custom_mode` a heartbeat carries, also for modes outside
+/// [`Mode::ALL`]: PX4's main and sub modes by their names in PX4's `px4_custom_mode.h`
+/// (e.g. 335806464 is "AUTO (sub-mode 20)", a sub-mode newer than that list), ArduPilot's
+/// copter mode numbers.
+pub fn describe_mode(flavour: Flavour, custom_mode: u32) -> String {
+    if let Some(m) = Mode::decode(flavour, custom_mode) {
+        return m.name(flavour).to_owned();
+    }
+    match flavour {
+        Flavour::Px4 => {
+            let (main, sub) = px4::split(custom_mode);
+            let main_name = match main {
+                px4::MAIN_MANUAL => "MANUAL",
+                px4::MAIN_ALTCTL => "ALTCTL",
+                px4::MAIN_POSCTL => "POSCTL",
+                px4::MAIN_AUTO => "AUTO",
+                px4::MAIN_ACRO => "ACRO",
+                px4::MAIN_OFFBOARD => "OFFBOARD",
+                px4::MAIN_STABILIZED => "STABILIZED",
+                8 => "RATTITUDE",
+                9 => "SIMPLE",
+                10 => "TERMINATION",
+                _ => return format!("custom mode {custom_mode} (PX4 main mode {main})"),
+            };
+            let sub_name = match (main, sub) {
+                (_, 0) => return main_name.to_owned(),
+                (px4::MAIN_AUTO, 1) => "READY",
+                (px4::MAIN_AUTO, 8) => "FOLLOW_TARGET",
+                (px4::MAIN_AUTO, 9) => "PRECLAND",
+                (px4::MAIN_AUTO, 10) => "VTOL_TAKEOFF",
+                (px4::MAIN_AUTO, s @ 11..=18) => {
+                    return format!("AUTO.EXTERNAL{}", s - 10);
+                }
+                (px4::MAIN_POSCTL, 1) => "ORBIT",
+                (px4::MAIN_POSCTL, 2) => "SLOW",
+                _ => return format!("{main_name} (sub-mode {sub})"),
+            };
+            format!("{main_name}.{sub_name}")
+        }
+        Flavour::ArduPilot => {
+            let name = match custom_mode {
+                1 => "ACRO",
+                3 => "AUTO",
+                7 => "CIRCLE",
+                11 => "DRIFT",
+                13 => "SPORT",
+                14 => "FLIP",
+                15 => "AUTOTUNE",
+                18 => "THROW",
+                19 => "AVOID_ADSB",
+                20 => "GUIDED_NOGPS",
+                21 => "SMART_RTL",
+                22 => "FLOWHOLD",
+                23 => "FOLLOW",
+                24 => "ZIGZAG",
+                25 => "SYSTEMID",
+                26 => "AUTOROTATE",
+                27 => "AUTO_RTL",
+                28 => "TURTLE",
+                _ => return format!("custom mode {custom_mode}"),
+            };
+            name.to_owned()
+        }
+    }
+}
+
 /// `SET_POSITION_TARGET_LOCAL_NED.type_mask` values (a set bit means "ignore this field").
 pub mod type_mask {
     /// Velocity only (vx, vy, vz); position, acceleration, yaw and yaw rate ignored.
@@ -453,6 +519,21 @@ mod tests {
         assert!(answers(lockstep_echo(1234), 1234));
         assert!(!answers(1200, 1234));
         assert_eq!(system_id(0), 1);
+    }
+
+    #[test]
+    fn unknown_modes_get_names() {
+        assert_eq!(
+            describe_mode(Flavour::Px4, 335_806_464),
+            "AUTO (sub-mode 20)"
+        );
+        assert_eq!(
+            describe_mode(Flavour::Px4, px4::custom_mode(px4::MAIN_AUTO, 9)),
+            "AUTO.PRECLAND"
+        );
+        assert_eq!(describe_mode(Flavour::Px4, 6 << 16), "OFFBOARD");
+        assert_eq!(describe_mode(Flavour::ArduPilot, 21), "SMART_RTL");
+        assert_eq!(describe_mode(Flavour::ArduPilot, 99), "custom mode 99");
     }
 
     #[test]

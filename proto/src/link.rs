@@ -194,15 +194,11 @@ impl VehicleLink {
                     events.push(LinkEvent::ArmedChanged(armed));
                 }
                 let mode = self.flavour.and_then(|f| Mode::decode(f, hb.custom_mode));
-                if hb.custom_mode != self.custom_mode
-                    || mode != self.mode
-                    || self.stats.heartbeats == 1
-                {
+                // Every change of custom_mode counts, also between modes outside `Mode`.
+                if hb.custom_mode != self.custom_mode || self.stats.heartbeats == 1 {
                     self.custom_mode = hb.custom_mode;
-                    if mode != self.mode {
-                        self.mode = mode;
-                        events.push(LinkEvent::ModeChanged(mode));
-                    }
+                    self.mode = mode;
+                    events.push(LinkEvent::ModeChanged(mode));
                 }
             }
             MavMessage::LOCAL_POSITION_NED(p) => {

@@ -1,12 +1,12 @@
 //! Flights of the flight core against the bundled SITL's pure fleet, in memory on a virtual
 //! clock: deterministic, no ports, no wall-clock margins.
 
-use companion::fly::harness::Direction;
+use companion::fly::harness::{Direction, Hooks};
 use companion::fly::{Event, Outcome, SitlOptions};
 use companion::simulate::simulate_to_dir;
 use integration_tests::flights::{
     assert_safe, carries, flying_at_end, memory_flight, memory_flight_with, narrow_passage,
-    out_dir, trajectory, worst_deviation,
+    out_dir, tapped, trajectory, worst_deviation,
 };
 use integration_tests::repo_path;
 use proto::Scenario;
@@ -19,7 +19,7 @@ use std::time::Duration;
 /// reference set-points (the default), then with the paper's velocity set-points, for the
 /// default and the reference profile.
 const REFERENCE_SETPOINTS_MATCH_M: f64 = 3.8e-6;
-const VELOCITY_SETPOINTS_MATCH_M: f64 = 3.2e-6;
+const VELOCITY_SETPOINTS_MATCH_M: f64 = 3.1e-6;
 const VELOCITY_SETPOINTS_SEQUENTIAL_MATCH_M: f64 = 5.2e-6;
 
 fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64) {
@@ -78,6 +78,14 @@ fn ardupilot_flight_of_ideal_vehicles_matches_simulate() {
 #[test]
 fn the_reference_profile_flies_its_sequential_update() {
     let sc = Scenario::load(&repo_path("configs/reference/narrow-passage.toml")).unwrap();
+    // The published code from its published start: about 1.8 thousand steps, closest pair
+    // after the start near 0.37 m.
+    let s = simulate_to_dir(&sc, 1, &out_dir("reference-offline"), || 0.0).unwrap();
+    assert_eq!(s.steps, 1798);
+    assert!(
+        (s.min_pair_distance_after_start - 0.373).abs() < 0.001,
+        "{s:?}"
+    );
     matches_simulate(&sc, Flavour::Px4, "reference", REFERENCE_SETPOINTS_MATCH_M);
     let sc = velocity_setpoints(sc);
     let tol = VELOCITY_SETPOINTS_SEQUENTIAL_MATCH_M;
@@ -147,8 +155,7 @@ fn a_silent_vehicle_fails_the_start_naming_it() {
         "silent",
         sc,
         SitlOptions::new(Flavour::Px4),
-        &mut |_, _, v, _| v != 2,
-        None,
+        tapped(|_, _, v, _| v != 2),
     );
     let Outcome::Failed(why) = &r.outcome else {
         panic!("{:?}", r.outcome)
@@ -177,8 +184,7 @@ fn positions_that_stop_during_an_ardupilot_climb_time_out() {
         "no-positions-ardupilot",
         sc,
         SitlOptions::new(Flavour::ArduPilot),
-        &mut positions_stop(Duration::from_secs(9)),
-        None,
+        tapped(positions_stop(Duration::from_secs(9))),
     );
     let Outcome::Failed(why) = &r.outcome else {
         panic!("{:?}", r.outcome)
@@ -197,8 +203,7 @@ fn a_px4_failsafe_during_the_climb_is_noticed() {
         "no-positions-px4",
         narrow_passage(),
         SitlOptions::new(Flavour::Px4),
-        &mut positions_stop(Duration::from_secs(6)),
-        None,
+        tapped(positions_stop(Duration::from_secs(6))),
     );
     let Outcome::Failed(why) = &r.outcome else {
         panic!("{:?}", r.outcome)
@@ -276,8 +281,10 @@ fn an_interrupt_sends_every_vehicle_to_its_hold_mode() {
         "interrupt",
         sc,
         SitlOptions::new(Flavour::ArduPilot),
-        &mut |_, _, _, _| true,
-        Some(Duration::from_secs(25)),
+        Hooks {
+            interrupt_at: Some(Duration::from_secs(25)),
+            ..Hooks::default()
+        },
     );
     assert_eq!(r.outcome, Outcome::Interrupted);
     for sys in 1u8..=5 {
@@ -287,4 +294,100 @@ fn an_interrupt_sends_every_vehicle_to_its_hold_mode() {
             &format!("system {sys} in BRAKE"),
         );
     }
+}
+
+#[test]
+fn a_killed_leader_leaves_a_v_that_reforms_around_the_falling_vehicle() {
+    // The leader (slot 2 of 5) dies in the funnel: the followers were steering on it; the
+    // re-formed V keeps r_a from where it falls and finishes.
+    let sc = narrow_passage();
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        let mut o = SitlOptions::new(flavour);
+        o.kill = vec![(2, Duration::from_secs(18))];
+        let (r, out) = memory_flight(&format!("kill-leader-{flavour}"), sc.clone(), o);
+        assert_safe(&r, sc.params.r_a);
+        assert_eq!(flying_at_end(&out), vec![0, 1, 3, 4], "{flavour}");
+    }
+}
+
+#[test]
+fn a_vehicle_without_positions_leaves_and_is_stopped_in_its_hold_mode() {
+    // ArduPilot keeps flying GUIDED without our set-points (it stops after GUID_TIMEOUT): the
+    // companion drops it after 3 s without a position and sends it to BRAKE; the rest go on.
+    let sc = narrow_passage();
+    let (r, _) = memory_flight_with(
+        "no-positions-formation",
+        sc.clone(),
+        SitlOptions::new(Flavour::ArduPilot),
+        tapped(positions_stop(Duration::from_secs(30))),
+    );
+    assert_eq!(r.outcome, Outcome::Reached, "{:?}", r.events);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, Event::Left { system_id: 1, why } if why.contains("no position"))),
+        "{:?}",
+        r.events
+    );
+    let left = r
+        .events
+        .iter()
+        .position(|e| matches!(e, Event::Left { system_id: 1, .. }))
+        .unwrap();
+    assert!(
+        r.events[left..]
+            .iter()
+            .any(|e| matches!(e, Event::Holding { system_id: 1, mode } if mode == "BRAKE")),
+        "{:?}",
+        r.events
+    );
+}
+
+#[test]
+fn after_a_stall_buffered_samples_are_not_answered_as_fresh() {
+    // The companion stalls for 2 s in the formation flight; the samples the vehicles sent
+    // meanwhile arrive at once. None of them is answered: every set-point echoes a sample
+    // taken at most telemetry_max_age_s before it left.
+    let sc = narrow_passage();
+    let max_age = Duration::from_secs_f64(sc.file.mission.telemetry_max_age_s);
+    let mut worst = Duration::ZERO;
+    let mut answered_stale = 0;
+    let tap = |t: Duration, d: Direction, _v: usize, bytes: &[u8]| {
+        if d == Direction::ToVehicle {
+            let mut st = proto::wire::WireStats::default();
+            proto::wire::parse_datagram(bytes, &mut st, |_, m| {
+                if let mavlink::dialects::ardupilotmega::MavMessage::SET_POSITION_TARGET_LOCAL_NED(
+                    sp,
+                ) = m
+                    && sp.time_boot_ms > 0
+                {
+                    let age = t.saturating_sub(Duration::from_millis(u64::from(sp.time_boot_ms)));
+                    worst = worst.max(age);
+                    if age > max_age {
+                        answered_stale += 1;
+                    }
+                }
+            });
+        }
+        true
+    };
+    let (r, _) = memory_flight_with(
+        "stall",
+        sc,
+        SitlOptions::new(Flavour::Px4),
+        Hooks {
+            tap: Box::new(tap),
+            stall: Some((Duration::from_secs(20), Duration::from_secs(22))),
+            ..Hooks::default()
+        },
+    );
+    assert_eq!(answered_stale, 0, "worst age answered {worst:?}");
+    // PX4's own failsafe acted while nothing came from us.
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, Event::Left { why, .. } if why.contains("AUTO.RTL"))),
+        "{:?}",
+        r.events
+    );
 }

@@ -290,7 +290,7 @@ impl FlightCore {
                 flavour,
             }),
             LinkEvent::ModeChanged(m) => {
-                let name = self.vehicles[i].mode_name(m);
+                let name = self.vehicles[i].mode_name();
                 self.out.event(Event::ModeChanged {
                     system_id: sys,
                     mode: name.clone(),

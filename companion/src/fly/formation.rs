@@ -97,7 +97,8 @@ impl FlightCore {
 
     /// One control step from the latest telemetry of every slot.
     pub(super) fn formation_step(&mut self) {
-        if self.formation.slots.is_empty() {
+        self.drop_silent_positions();
+        if self.formation.slots.is_empty() || self.phase != Phase::Formation {
             return;
         }
         let now = self.now;
@@ -156,6 +157,33 @@ impl FlightCore {
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
         self.formation.last_commands = std::mem::replace(&mut self.formation.commands, commands);
+    }
+
+    /// A vehicle still heard but without a position for the liveness timeout is no longer
+    /// flown by us (it gets no set-points): it leaves the formation, and is sent to its hold
+    /// mode if it is still in OFFBOARD/GUIDED.
+    fn drop_silent_positions(&mut self) {
+        let now = self.now;
+        let timeout = self.lim.hb_timeout;
+        let silent: Vec<usize> = self
+            .formation
+            .slots
+            .iter()
+            .copied()
+            .filter(|&k| {
+                self.vehicles[k]
+                    .link
+                    .telemetry
+                    .is_none_or(|t| now.saturating_sub(t.sampled) > timeout)
+            })
+            .collect();
+        for k in silent {
+            if self.phase != Phase::Formation {
+                return;
+            }
+            let why = format!("no position for {} s", timeout.as_secs_f64());
+            self.vehicle_out(k, why);
+        }
     }
 
     /// The reference formation, each reference held within the leash of its vehicle's

@@ -43,18 +43,39 @@ pub enum Direction {
 /// passes: how tests cut one stream of one vehicle, or forge and corrupt traffic.
 pub type Tap<'a> = dyn FnMut(Duration, Direction, usize, &[u8]) -> bool + 'a;
 
-/// Flies `opts` (which must name the bundled SITL) in memory.
-pub fn fly_in_memory(opts: &FlyOptions) -> Result<FlyReport> {
-    fly_in_memory_with(opts, &mut |_, _, _, _| true, None)
+/// What a test does to an in-memory flight besides its options.
+pub struct Hooks<'a> {
+    /// Sees every datagram; drops those it returns false for.
+    pub tap: Box<Tap<'a>>,
+    /// The operator's Ctrl-C at this flight time.
+    pub interrupt_at: Option<Duration>,
+    /// The companion stalls over `[from, to)`: nothing reaches it, and what the vehicles sent
+    /// meanwhile arrives at `to` at once (as the kernel hands over a stopped process's queue).
+    pub stall: Option<(Duration, Duration)>,
 }
 
-/// Like [`fly_in_memory`], with every datagram passed through `tap`, and the operator's
-/// Ctrl-C at flight time `interrupt_at`.
-pub fn fly_in_memory_with(
-    opts: &FlyOptions,
-    tap: &mut Tap<'_>,
-    mut interrupt_at: Option<Duration>,
-) -> Result<FlyReport> {
+impl Default for Hooks<'_> {
+    fn default() -> Self {
+        Self {
+            tap: Box::new(|_, _, _, _| true),
+            interrupt_at: None,
+            stall: None,
+        }
+    }
+}
+
+/// Flies `opts` (which must name the bundled SITL) in memory.
+pub fn fly_in_memory(opts: &FlyOptions) -> Result<FlyReport> {
+    fly_in_memory_with(opts, Hooks::default())
+}
+
+/// Like [`fly_in_memory`], with a test's `hooks`.
+pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyReport> {
+    let Hooks {
+        mut tap,
+        mut interrupt_at,
+        stall,
+    } = hooks;
     let sc = &opts.scenario;
     let Some(rig) = &opts.sitl else {
         bail!("an in-memory flight needs the bundled SITL (--sitl)");
@@ -94,6 +115,7 @@ pub fn fly_in_memory_with(
     };
 
     let mut now = Duration::ZERO;
+    let mut held: Vec<(usize, Vec<u8>)> = Vec::new();
     loop {
         let deadline = loop {
             match core.poll_output() {
@@ -115,10 +137,16 @@ pub fn fly_in_memory_with(
         }
         // What the fleet has for `now` (its answers to what it was just given, too).
         fleet.advance(now);
+        let stalled = stall.is_some_and(|(a, b)| now >= a && now < b);
         let mut delivered = false;
         while let Some((i, bytes)) = fleet.poll_transmit() {
-            delivered = true;
             if tap(now, Direction::FromVehicle, i, &bytes) {
+                held.push((i, bytes));
+            }
+        }
+        if !stalled {
+            for (i, bytes) in held.drain(..) {
+                delivered = true;
                 let from = address(i, shared);
                 core.handle_datagram(now, core.link_of(i), from, &bytes);
             }
@@ -126,7 +154,7 @@ pub fn fly_in_memory_with(
         if delivered {
             continue;
         }
-        if deadline <= now {
+        if deadline <= now && !stalled {
             core.handle_timeout(now);
             continue;
         }
@@ -135,7 +163,11 @@ pub fn fly_in_memory_with(
             interrupt_at = None;
             continue;
         }
-        let mut next = deadline.min(fleet.poll_timeout());
+        let mut next = fleet.poll_timeout();
+        match stall {
+            Some((_, b)) if stalled => next = next.min(b),
+            _ => next = next.min(deadline),
+        }
         if let Some(t) = interrupt_at {
             next = next.min(t);
         }

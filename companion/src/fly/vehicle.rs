@@ -129,11 +129,11 @@ impl Vehicle {
         self.link.flavour.unwrap_or(Flavour::Px4)
     }
 
-    /// The mode's name on this vehicle's autopilot.
-    pub fn mode_name(&self, m: Option<Mode>) -> String {
-        match (m, self.link.flavour) {
-            (Some(m), Some(f)) => m.name(f).to_owned(),
-            _ => format!("custom mode {}", self.link.custom_mode),
+    /// The name of the vehicle's current mode on its autopilot.
+    pub fn mode_name(&self) -> String {
+        match self.link.flavour {
+            Some(f) => proto::autopilot::describe_mode(f, self.link.custom_mode),
+            None => format!("custom mode {}", self.link.custom_mode),
         }
     }
 
@@ -222,6 +222,9 @@ impl Vehicle {
         self.send_local(cx, mask, pos, [vel[0], vel[1], 0.0], yaw, true);
     }
 
+    /// Every set-point answers a sample the vehicle took at most `telemetry_max_age_s` ago;
+    /// none goes out from stale telemetry (after a stall, say), so the autopilot's own
+    /// offboard-loss failsafe is never kept at bay by set-points computed from the past.
     fn send_local(
         &self,
         cx: &mut Cx,
@@ -231,6 +234,9 @@ impl Vehicle {
         yaw: f32,
         formation: bool,
     ) {
+        if self.link.fresh_telemetry(cx.now, cx.lim.max_age).is_none() {
+            return;
+        }
         let echo = self
             .link
             .telemetry
