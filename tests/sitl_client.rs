@@ -1,7 +1,7 @@
 //! A small MAVLink client for the conformance suite: a real UDP socket on loopback, a reader
 //! thread that logs every frame with its arrival time, and helpers for commands and
-//! set-point streams. It talks to the bundled SITL or, through `CONFORMANCE_TARGET`, to a
-//! real PX4 / ArduPilot SITL (see docs/sitl.md).
+//! set-point streams. It talks to the bundled SITL or to a real PX4 / ArduPilot SITL (see
+//! docs/sitl.md).
 
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
@@ -35,36 +35,6 @@ pub struct Target {
     pub speed: f64,
     /// A real autopilot, not the bundled SITL.
     pub external: bool,
-}
-
-/// `CONFORMANCE_TARGET=<px4|ardupilot>:<listen port>[:<send host:port>]`, e.g.
-/// `px4:14540:127.0.0.1:14580` for a real PX4 SITL or `ardupilot:14550` behind MAVProxy.
-pub const TARGET_ENV: &str = "CONFORMANCE_TARGET";
-
-/// The external target named by [`TARGET_ENV`], if any.
-pub fn external_target() -> Option<Target> {
-    let v = std::env::var(TARGET_ENV).ok()?;
-    let mut parts = v.splitn(3, ':');
-    let flavour: Flavour = parts
-        .next()?
-        .parse()
-        .expect("CONFORMANCE_TARGET: bad flavour");
-    let port: u16 = parts
-        .next()
-        .expect("CONFORMANCE_TARGET needs a listen port")
-        .parse()
-        .expect("CONFORMANCE_TARGET: bad listen port");
-    let send = parts
-        .next()
-        .map(|s| s.parse().expect("CONFORMANCE_TARGET: bad send address"));
-    Some(Target {
-        flavour,
-        listen: SocketAddr::from(([0, 0, 0, 0], port)),
-        send,
-        system_id: 1,
-        speed: 1.0,
-        external: true,
-    })
 }
 
 pub struct Client {

@@ -1,8 +1,8 @@
 //! Features of the bundled SITL that a real autopilot does not have: lock-step, seeded link
 //! faults, vehicle death, the shared port, collision reports, port errors. Over real UDP
-//! sockets on loopback; skipped when the suite targets an external autopilot.
+//! sockets on loopback.
 
-use integration_tests::sitl_client::{Client, Target, external_target, ids};
+use integration_tests::sitl_client::{Client, Target, ids};
 use mavlink::dialects::ardupilotmega::*;
 use proto::autopilot::{Flavour, Mode};
 use proto::{World, v2};
@@ -16,10 +16,6 @@ fn runtime() -> tokio::runtime::Runtime {
         .enable_all()
         .build()
         .unwrap()
-}
-
-fn skip() -> bool {
-    external_target().is_some()
 }
 
 fn client_for(sim: &SimHandle, i: usize, flavour: Flavour, speed: f64) -> Client {
@@ -42,9 +38,6 @@ fn stop(rt: &tokio::runtime::Runtime, sim: SimHandle) -> Summary {
 
 #[test]
 fn a_taken_port_is_a_clear_error() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let held = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = held.local_addr().unwrap().port();
@@ -73,9 +66,6 @@ fn default_port_map_follows_the_autopilot_conventions() {
 
 #[test]
 fn shared_port_routes_by_system_id() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::Px4, 3);
     cfg.shared_port = Some(0);
@@ -107,9 +97,6 @@ fn shared_port_routes_by_system_id() {
 
 #[test]
 fn kill_stops_all_traffic_of_one_vehicle() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::Px4, 2);
     cfg.time = TimeMode::RealTime { speedup: 4.0 };
@@ -131,9 +118,6 @@ fn kill_stops_all_traffic_of_one_vehicle() {
 
 #[test]
 fn seeded_loss_thins_the_stream_and_die_at_ends_it() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::Px4, 2);
     cfg.time = TimeMode::RealTime { speedup: 4.0 };
@@ -293,9 +277,6 @@ fn lockstep_run(seed: u64) -> (Vec<String>, Summary, f64) {
 
 #[test]
 fn lockstep_is_deterministic_and_fast() {
-    if skip() {
-        return;
-    }
     let (a, sa, wall) = lockstep_run(5);
     let (b, sb, _) = lockstep_run(5);
     assert!(a.len() > 500, "only {} frames", a.len());
@@ -321,9 +302,6 @@ fn lockstep_is_deterministic_and_fast() {
 
 #[test]
 fn lockstep_timeout_releases_a_silent_client() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::Px4, 1);
     cfg.time = TimeMode::Lockstep {
@@ -354,9 +332,6 @@ fn lockstep_timeout_releases_a_silent_client() {
 
 #[test]
 fn collisions_are_detected_and_summarised() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 2);
     cfg.origins = vec![v2(0.0, 0.0), v2(0.0, 1.0)];
@@ -413,9 +388,6 @@ fn collisions_are_detected_and_summarised() {
 
 #[test]
 fn unsupported_and_nan_commands_are_refused() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     for (f, nan_result) in [
         (Flavour::Px4, MavResult::MAV_RESULT_DENIED),
@@ -444,9 +416,6 @@ fn unsupported_and_nan_commands_are_refused() {
 
 #[test]
 fn sends_to_its_remote_until_a_client_talks_then_answers_the_client() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     sink.set_read_timeout(Some(Duration::from_millis(500)))
@@ -485,9 +454,6 @@ fn sends_to_its_remote_until_a_client_talks_then_answers_the_client() {
 
 #[test]
 fn lockstep_does_not_crawl_for_a_dead_guided_client() {
-    if skip() {
-        return;
-    }
     let rt = runtime();
     let mut cfg = SimConfig::loopback(Flavour::ArduPilot, 1);
     cfg.boot_delay = Some(Duration::from_millis(500));
