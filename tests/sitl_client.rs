@@ -244,25 +244,34 @@ impl Client {
     }
 
     /// Sends COMMAND_LONG and returns the result of its COMMAND_ACK (None: no ACK in time).
+    /// Sends a COMMAND_LONG and waits for its ACK, resending as the MAVLink command protocol
+    /// says (confirmation counting up) when none comes: a real autopilot still working through
+    /// a burst of traffic answers late, or its socket buffer dropped the command.
     pub fn command(&self, command: MavCmd, p: [f32; 7]) -> Option<MavResult> {
-        let mark = self.mark();
-        self.send(&proto::link::command_long(
-            self.target.system_id,
-            command,
-            p,
-            0,
-        ));
-        // ACKs are immediate on both autopilots; allow generous wall slack.
         let wait = 1.5_f64.max(1.5 * self.target.speed);
-        self.wait_for(
-            mark,
-            wait,
-            |m| matches!(m, MavMessage::COMMAND_ACK(a) if a.command == command),
-        )
-        .and_then(|r| match r.msg {
-            MavMessage::COMMAND_ACK(a) => Some(a.result),
-            _ => None,
-        })
+        for confirmation in 0..3u8 {
+            let mark = self.mark();
+            self.send(&proto::link::command_long(
+                self.target.system_id,
+                command,
+                p,
+                confirmation,
+            ));
+            let ack = self
+                .wait_for(
+                    mark,
+                    wait,
+                    |m| matches!(m, MavMessage::COMMAND_ACK(a) if a.command == command),
+                )
+                .and_then(|r| match r.msg {
+                    MavMessage::COMMAND_ACK(a) => Some(a.result),
+                    _ => None,
+                });
+            if ack.is_some() {
+                return ack;
+            }
+        }
+        None
     }
 
     pub fn arm(&self, arm: bool) -> Option<MavResult> {
