@@ -44,6 +44,8 @@ pub struct Client {
     stop: Arc<AtomicBool>,
     reader: Option<JoinHandle<()>>,
     seq: Mutex<u8>,
+    /// What the reader could not use (MAVLink 1 frames, bad CRCs, ...), for failure messages.
+    wire: Arc<Mutex<wire::WireStats>>,
     pub target: Target,
 }
 
@@ -56,13 +58,16 @@ impl Client {
         let peer = Arc::new(Mutex::new(target.send));
         let log = Arc::new(Mutex::new(Vec::new()));
         let stop = Arc::new(AtomicBool::new(false));
+        let wire_stats = Arc::new(Mutex::new(wire::WireStats::default()));
         let reader = {
             let (sock, peer, log, stop) = (sock.clone(), peer.clone(), log.clone(), stop.clone());
+            let shared_stats = wire_stats.clone();
             let sysid = target.system_id;
             std::thread::spawn(move || {
                 let mut buf = vec![0u8; 65536];
                 let mut stats = wire::WireStats::default();
                 while !stop.load(Ordering::Relaxed) {
+                    *shared_stats.lock().unwrap() = stats;
                     let Ok((n, from)) = sock.recv_from(&mut buf) else {
                         continue;
                     };
@@ -94,6 +99,7 @@ impl Client {
             stop,
             reader: Some(reader),
             seq: Mutex::new(0),
+            wire: wire_stats,
             target,
         }
     }
@@ -208,6 +214,11 @@ impl Client {
             std::thread::sleep(self.wall(0.5));
         }
         false
+    }
+
+    /// The reader's counts of frames it could not use.
+    pub fn wire_stats(&self) -> wire::WireStats {
+        *self.wire.lock().unwrap()
     }
 
     /// Index of the next frame to arrive.

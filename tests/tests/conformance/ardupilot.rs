@@ -45,7 +45,11 @@ pub fn alt_and_ms(c: &Client) -> (f64, u32) {
 }
 
 pub fn ardupilot_guided_takeoff_velocity_timeout_and_land(c: &Client) {
-    assert!(c.wait_ready(60.0));
+    assert!(
+        c.wait_ready(60.0),
+        "not ready; frames it could not use: {:?}",
+        c.wire_stats()
+    );
     assert_eq!(
         c.set_interval(ids::LOCAL_POSITION_NED, 20.0),
         Some(MavResult::MAV_RESULT_ACCEPTED)

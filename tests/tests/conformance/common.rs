@@ -136,8 +136,11 @@ pub fn bad_input_is_ignored(c: &Client) {
         }
     }
     // An arming command with NaN parameters never arms the vehicle (the real PX4 sometimes
-    // answers it ACCEPTED, as a disarm of a vehicle already disarmed).
-    let _ = c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [f32::NAN; 7]);
+    // answers it ACCEPTED, as a disarm of a vehicle already disarmed). Not sent to the real
+    // ArduCopter: its SITL traps floating-point exceptions and was seen to abort on it.
+    if c.flavour() == Flavour::Px4 || !c.target.external {
+        let _ = c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [f32::NAN; 7]);
+    }
     let during = c.rate(m, ids::LOCAL_POSITION_NED);
     assert!(sent > 500, "sprayed only {sent}");
     assert!(

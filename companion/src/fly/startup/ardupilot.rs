@@ -52,11 +52,13 @@ pub fn on_telemetry(v: &mut Vehicle, cx: &mut Cx, s: ArduStartup) {
 
 fn armed(v: &mut Vehicle, cx: &mut Cx) {
     enter(v, ArduStartup::Takeoff);
+    // Zeros, not NaN, in the fields ArduCopter ignores: its SITL traps floating-point
+    // exceptions, and a NaN in a command has aborted it (docs/sitl.md).
     let alt = cx.lim.altitude as f32;
     v.command(
         cx,
         MavCmd::MAV_CMD_NAV_TAKEOFF,
-        [0.0, 0.0, 0.0, f32::NAN, f32::NAN, f32::NAN, alt],
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt],
     );
 }
 
