@@ -4,6 +4,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use companion::simulate::simulate_to_dir;
 use proto::Scenario;
+#[cfg(feature = "sitl")]
+use proto::flags;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -65,8 +67,8 @@ enum Command {
         #[arg(long)]
         plots: bool,
         /// Worker threads (default: one per core).
-        #[arg(long)]
-        jobs: Option<usize>,
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+        jobs: Option<u64>,
     },
 }
 
@@ -215,9 +217,9 @@ fn run(cli: Cli) -> Result<ExitCode> {
 }
 
 /// Runs a sweep on `jobs` threads (all cores by default) and prints its table.
-fn sweep(cfg: &companion::sweep::SweepConfig, jobs: Option<usize>) -> Result<()> {
+fn sweep(cfg: &companion::sweep::SweepConfig, jobs: Option<u64>) -> Result<()> {
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
+        .num_threads(jobs.map_or(0, |j| j as usize))
         .build()
         .context("cannot start the sweep's threads")?;
     let o = pool.install(|| companion::sweep::run_sweep(cfg))?;
@@ -241,16 +243,6 @@ fn report(run_dir: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// A number of seconds for a flag: finite and within `0..=max`, or an error naming the rule.
-#[cfg(feature = "sitl")]
-fn seconds(flag: &str, s: f64, max: f64) -> Result<std::time::Duration> {
-    anyhow::ensure!(
-        s.is_finite() && (0.0..=max).contains(&s),
-        "{flag}: must be a number of seconds in 0..={max} (got {s})"
-    );
-    Ok(std::time::Duration::from_secs_f64(s))
-}
-
 #[cfg(feature = "sitl")]
 fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
     let (i, t) = s
@@ -260,7 +252,7 @@ fn parse_kill(s: &str) -> Result<(usize, std::time::Duration)> {
         .parse()
         .with_context(|| format!("--kill {s}: bad vehicle index"))?;
     let t: f64 = t.parse().with_context(|| format!("--kill {s}: bad time"))?;
-    Ok((i, seconds(&format!("--kill {s}"), t, MAX_SIM_SECONDS)?))
+    Ok((i, flags::seconds("--kill", t, MAX_SIM_SECONDS)?))
 }
 
 /// Longest sim time a flag may name (a week).
@@ -274,25 +266,10 @@ fn sitl_options(a: &FlyArgs) -> Result<Option<companion::fly::SitlOptions>> {
     }
     let mut o = companion::fly::SitlOptions::new(a.sitl_flavour);
     o.lockstep = a.lockstep;
-    anyhow::ensure!(
-        a.speedup.is_finite() && a.speedup > 0.0 && a.speedup <= 10_000.0,
-        "--speedup: must be in (0, 10000] (got {})",
-        a.speedup
-    );
-    o.speedup = a.speedup;
+    o.speedup = flags::positive("--speedup", a.speedup, 10_000.0)?;
     o.ideal = a.ideal;
-    anyhow::ensure!(
-        a.loss.is_finite() && (0.0..=1.0).contains(&a.loss),
-        "--loss: must be a probability in [0, 1] (got {})",
-        a.loss
-    );
-    o.faults.loss = a.loss;
-    anyhow::ensure!(
-        a.jitter_ms.is_finite() && (0.0..=10_000.0).contains(&a.jitter_ms),
-        "--jitter-ms: must be a number of milliseconds in 0..=10000 (got {})",
-        a.jitter_ms
-    );
-    o.faults.jitter = std::time::Duration::from_secs_f64(a.jitter_ms / 1e3);
+    o.faults.loss = flags::probability("--loss", a.loss)?;
+    o.faults.jitter = flags::millis("--jitter-ms", a.jitter_ms, 10_000.0)?;
     o.kill = a
         .kill
         .iter()
@@ -301,7 +278,7 @@ fn sitl_options(a: &FlyArgs) -> Result<Option<companion::fly::SitlOptions>> {
     o.shared_port = a.sitl_shared_port;
     o.boot_delay = a
         .sitl_boot_delay
-        .map(|s| seconds("--sitl-boot-delay", s, 3600.0))
+        .map(|s| flags::seconds("--sitl-boot-delay", s, 3600.0))
         .transpose()?;
     Ok(Some(o))
 }

@@ -57,7 +57,8 @@ impl StepMetrics {
     }
 }
 
-/// The keys of summary.json.
+/// The keys of summary.json. A figure no sample gave (a flight that failed at start-up) is
+/// NaN, written `null`, never a made-up number.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub scenario: String,
@@ -70,18 +71,33 @@ pub struct Summary {
     #[serde(default)]
     pub r_a: f64,
     pub steps: u64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub sim_time_s: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub formation_error_mean: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub table_error: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub min_pair_distance: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub min_pair_distance_after_start: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub min_obstacle_clearance: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub mean_consecutive_distance: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub order_final: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub order_mean: f64,
     pub collisions: u64,
     pub reconfiguration_active_max: usize,
+    #[serde(deserialize_with = "null_as_nan")]
     pub wall_time_s: f64,
+}
+
+/// Reads a JSON `null` (how serde_json writes NaN and infinities) back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// How a run ended: what its summary needs besides the samples.
@@ -183,14 +199,20 @@ impl MetricsAccumulator {
     }
 
     pub fn finish(&self, end: &RunEnd) -> Summary {
-        let k = self.samples.max(1) as f64;
+        // Without a sample there is no mean: NaN (null in the JSON), not a number from zeros.
+        let k = if self.samples == 0 {
+            f64::NAN
+        } else {
+            self.samples as f64
+        };
         let mean_consecutive_distance = self.consecutive_sum / k;
         Summary {
             scenario: end.scenario.to_owned(),
             seed: end.seed,
             n: end.n,
             reached_goal: end.reached_goal,
-            safe: self.collisions == 0
+            safe: self.samples > 0
+                && self.collisions == 0
                 && self.min_pair_after_start >= self.r_a
                 && self.min_clearance >= 0.0,
             r_a: self.r_a,

@@ -360,3 +360,44 @@ fn ctrl_c_sends_every_vehicle_to_hold_and_exits_130() {
         "outputs are still written"
     );
 }
+
+#[test]
+fn bad_flags_are_named_and_exit_2_without_a_panic() {
+    let out = tmp("bad-flags");
+    for (flag, named) in [
+        ("--jitter-ms=1e300", "--jitter-ms"),
+        ("--jitter-ms=inf", "--jitter-ms"),
+        ("--jitter-ms=nan", "--jitter-ms"),
+        ("--jitter-ms=-5", "--jitter-ms"),
+        ("--sitl-boot-delay=1e300", "--sitl-boot-delay"),
+        ("--kill=0@1e300", "--kill"),
+        ("--speedup=0", "--speedup"),
+        ("--loss=1.5", "--loss"),
+    ] {
+        let o = companion(&[
+            "fly",
+            &repo("configs/narrow-passage.toml"),
+            "--sitl",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+            flag,
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{flag}: {err}");
+        assert!(err.contains(named), "{flag}: {err}");
+        assert!(!err.contains("panicked"), "{flag}: {err}");
+        // One line, numbers short: 1e300, not 301 digits.
+        assert_eq!(err.trim().lines().count(), 1, "{flag}: {err}");
+        assert!(err.len() < 200, "{flag}: {err}");
+    }
+    let o = companion(&[
+        "sweep",
+        &repo("configs/table"),
+        "--jobs",
+        "0",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

@@ -141,3 +141,30 @@ fn sweep_prints_and_writes_its_table() {
             .exists()
     );
 }
+
+#[test]
+fn a_trajectory_with_nan_is_refused_naming_the_line() {
+    let run = tmp("nan");
+    let o = companion(&[
+        "simulate",
+        &repo("configs/table/scenario-1.toml"),
+        "--out",
+        run.to_str().unwrap(),
+        "--no-plots",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let path = run.join("trajectory.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let mut f: Vec<String> = lines[5].split(',').map(str::to_owned).collect();
+    f[3] = "NaN".into();
+    lines[5] = f.join(",");
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    let o = companion(&["report", run.to_str().unwrap()]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("trajectory.csv:6") && err.contains("finite"),
+        "{err}"
+    );
+}

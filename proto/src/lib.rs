@@ -8,6 +8,7 @@ pub mod behaviour;
 pub mod clock;
 pub mod controller;
 pub mod endpoint;
+pub mod flags;
 pub mod frame;
 pub mod geom;
 pub mod grid;

@@ -21,6 +21,49 @@ pub enum PolygonError {
     NotFinite,
     #[error("the polygon has zero area (its vertices are collinear or repeated)")]
     ZeroArea,
+    #[error(
+        "the polygon crosses itself: edge {0} (from vertex {0}) meets edge {1} (from vertex {1})"
+    )]
+    SelfIntersecting(usize, usize),
+}
+
+/// Whether closed segments `p1-p2` and `q1-q2` share a point.
+fn segments_meet(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
+    let cross = |o: Vec2, a: Vec2, b: Vec2| (a - o).perp(&(b - o));
+    let on = |a: Vec2, b: Vec2, p: Vec2| {
+        p.x >= a.x.min(b.x) - TINY
+            && p.x <= a.x.max(b.x) + TINY
+            && p.y >= a.y.min(b.y) - TINY
+            && p.y <= a.y.max(b.y) + TINY
+    };
+    let (d1, d2) = (cross(q1, q2, p1), cross(q1, q2, p2));
+    let (d3, d4) = (cross(p1, p2, q1), cross(p1, p2, q2));
+    if ((d1 > TINY && d2 < -TINY) || (d1 < -TINY && d2 > TINY))
+        && ((d3 > TINY && d4 < -TINY) || (d3 < -TINY && d4 > TINY))
+    {
+        return true;
+    }
+    (d1.abs() <= TINY && on(q1, q2, p1))
+        || (d2.abs() <= TINY && on(q1, q2, p2))
+        || (d3.abs() <= TINY && on(p1, p2, q1))
+        || (d4.abs() <= TINY && on(p1, p2, q2))
+}
+
+/// The first pair of non-adjacent edges that meet, if the polygon crosses itself.
+fn self_intersection(v: &[Vec2]) -> Option<(usize, usize)> {
+    let n = v.len();
+    for a in 0..n {
+        for b in a + 1..n {
+            // Adjacent edges share a vertex by construction.
+            if b == a + 1 || (a == 0 && b == n - 1) {
+                continue;
+            }
+            if segments_meet(v[a], v[(a + 1) % n], v[b], v[(b + 1) % n]) {
+                return Some((a, b));
+            }
+        }
+    }
+    None
 }
 
 impl Polygon {
@@ -33,6 +76,9 @@ impl Polygon {
             .any(|v| !v.x.is_finite() || !v.y.is_finite())
         {
             return Err(PolygonError::NotFinite);
+        }
+        if let Some((a, b)) = self_intersection(&vertices) {
+            return Err(PolygonError::SelfIntersecting(a, b));
         }
         let area2: f64 = (0..vertices.len())
             .map(|k| {
@@ -296,6 +342,28 @@ mod tests {
         Obstacle::Polygon(
             Polygon::new(vec![v2(0.0, 0.0), v2(2.0, 0.0), v2(2.0, 2.0), v2(0.0, 2.0)]).unwrap(),
         )
+    }
+
+    #[test]
+    fn polygons_that_cross_themselves_are_refused() {
+        // A symmetric bowtie has zero signed area; it is refused for crossing itself.
+        let bowtie = vec![v2(0.0, 0.0), v2(1.0, 1.0), v2(1.0, 0.0), v2(0.0, 1.0)];
+        assert_eq!(
+            Polygon::new(bowtie),
+            Err(PolygonError::SelfIntersecting(0, 2))
+        );
+        let lopsided = vec![v2(0.0, 0.0), v2(3.0, 0.0), v2(0.0, 2.0), v2(3.0, 3.0)];
+        assert!(matches!(
+            Polygon::new(lopsided),
+            Err(PolygonError::SelfIntersecting(..))
+        ));
+        assert_eq!(
+            Polygon::new(vec![v2(0.0, 0.0), v2(1.0, 0.0), v2(2.0, 0.0)]),
+            Err(PolygonError::ZeroArea)
+        );
+        for o in narrow_passage(0.7) {
+            assert!(matches!(o, Obstacle::Polygon(_)));
+        }
     }
 
     #[test]

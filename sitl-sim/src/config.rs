@@ -257,7 +257,7 @@ impl SimConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    #[error("cannot bind {what} to {addr}: {source} (is another SITL or client using the port?)")]
+    #[error("cannot bind {what} to {addr} (is another SITL or client using the port?)")]
     Bind {
         what: String,
         addr: SocketAddr,

@@ -4,6 +4,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use proto::Scenario;
 use proto::autopilot::Flavour;
+use proto::flags::{millis, positive, probability, seconds, within};
 use sitl_sim::driver::RemotePlan;
 use sitl_sim::{FaultSpec, Sim, SimConfig, TimeMode};
 use std::net::IpAddr;
@@ -113,10 +114,8 @@ struct Args {
     summary: PathBuf,
 }
 
-fn secs(v: f64, what: &str) -> Result<Duration> {
-    Duration::try_from_secs_f64(v)
-        .with_context(|| format!("{what} must be a non-negative number of seconds (got {v})"))
-}
+/// The longest sim time a flag may name: a week.
+const MAX_SIM_SECONDS: f64 = 7.0 * 86_400.0;
 
 fn build(args: &Args) -> Result<SimConfig> {
     let mut cfg = match &args.scenario {
@@ -138,6 +137,12 @@ fn build(args: &Args) -> Result<SimConfig> {
         cfg.bind_base = (b != 0).then_some(b);
     }
     if let Some(s) = args.port_stride {
+        if s == 0 && cfg.origins.len() > 1 && args.shared_port.is_none() && cfg.bind_base.is_some()
+        {
+            bail!(
+                "--port-stride 0 would bind every vehicle to one port: give a stride of 1 or more, or put them behind one port with --shared-port"
+            );
+        }
         cfg.port_stride = s;
         if let Some(r) = &mut cfg.remote {
             r.stride = s;
@@ -160,17 +165,16 @@ fn build(args: &Args) -> Result<SimConfig> {
     }
     cfg.shared_port = args.shared_port;
     if let Some(b) = args.boot_delay {
-        cfg.boot_delay = Some(secs(b, "--boot-delay")?);
+        cfg.boot_delay = Some(seconds("--boot-delay", b, 3600.0)?);
     }
     if args.tau.is_some() || args.accel_max.is_some() {
-        let tau = args.tau.unwrap_or(0.5);
+        let tau = seconds("--tau", args.tau.unwrap_or(0.5), 60.0)?.as_secs_f64();
         let a = args.accel_max.unwrap_or(3.0);
-        if !(tau >= 0.0 && tau.is_finite()) {
-            bail!("--tau must be a number of seconds >= 0 (got {tau})");
-        }
-        if a.is_nan() || a <= 0.0 {
-            bail!("--accel-max must be > 0 (got {a})");
-        }
+        let a = if a == f64::INFINITY {
+            a
+        } else {
+            positive("--accel-max", a, 1e3)?
+        };
         cfg.model = if tau == 0.0 {
             sitl_sim::ModelParams::ideal(cfg.model.v_max_h)
         } else {
@@ -181,36 +185,39 @@ fn build(args: &Args) -> Result<SimConfig> {
         };
     }
     if let Some(v) = args.v_max {
-        if !(v > 0.0 && v.is_finite()) {
-            bail!("--v-max must be > 0 (got {v})");
-        }
-        cfg.model.v_max_h = v;
+        cfg.model.v_max_h = positive("--v-max", v, 100.0)?;
     }
-    cfg.physics_dt = secs(args.physics_ms / 1000.0, "--physics-ms")?;
+    positive("--physics-ms", args.physics_ms, 100.0)?;
+    cfg.physics_dt = millis("--physics-ms", args.physics_ms, 100.0)?;
     if let Some(h) = &args.home {
         cfg.home = sitl_sim::GeoPoint {
-            lat_deg: h[0],
-            lon_deg: h[1],
-            alt_m: h[2],
+            lat_deg: within("--home latitude", h[0], -90.0, 90.0)?,
+            lon_deg: within("--home longitude", h[1], -180.0, 180.0)?,
+            alt_m: within("--home altitude", h[2], -500.0, 10_000.0)?,
         };
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
     cfg.faults = FaultSpec {
-        loss: args.loss,
-        latency: secs(args.latency_ms / 1000.0, "--latency-ms")?,
-        jitter: secs(args.jitter_ms / 1000.0, "--jitter-ms")?,
-        duplicate: args.duplicate,
-        reorder: args.reorder,
+        loss: probability("--loss", args.loss)?,
+        latency: millis("--latency-ms", args.latency_ms, 60_000.0)?,
+        jitter: millis("--jitter-ms", args.jitter_ms, 60_000.0)?,
+        duplicate: probability("--duplicate", args.duplicate)?,
+        reorder: probability("--reorder", args.reorder)?,
         link_down: match &args.link_down {
             Some(s) => {
                 let (a, b) = s
                     .split_once(':')
                     .context("--link-down takes FROM:TO seconds")?;
+                let n = |v: &str| {
+                    v.trim()
+                        .parse::<f64>()
+                        .with_context(|| format!("--link-down {s}: `{v}` is not a number"))
+                };
                 Some((
-                    secs(a.trim().parse()?, "--link-down")?,
-                    secs(b.trim().parse()?, "--link-down")?,
+                    seconds("--link-down", n(a)?, MAX_SIM_SECONDS)?,
+                    seconds("--link-down", n(b)?, MAX_SIM_SECONDS)?,
                 ))
             }
             None => None,
@@ -232,7 +239,11 @@ fn build(args: &Args) -> Result<SimConfig> {
     for k in &args.kill {
         let (i, t) = k.split_once('@').context("--kill takes I@SECONDS")?;
         let i: usize = i.trim().parse().context("--kill: bad vehicle index")?;
-        let t = secs(t.trim().parse()?, "--kill")?;
+        let t: f64 = t
+            .trim()
+            .parse()
+            .with_context(|| format!("--kill {k}: `{t}` is not a number of seconds"))?;
+        let t = seconds("--kill", t, MAX_SIM_SECONDS)?;
         match cfg.vehicle_faults.iter_mut().find(|(j, _)| *j == i) {
             Some((_, f)) => f.die_at = Some(t),
             None => {
@@ -242,24 +253,33 @@ fn build(args: &Args) -> Result<SimConfig> {
             }
         }
     }
+    let speedup = args
+        .speedup
+        .map(|k| positive("--speedup", k, 10_000.0))
+        .transpose()?;
     cfg.time = if args.lockstep {
         TimeMode::Lockstep {
-            timeout: Duration::from_millis(args.lockstep_timeout_ms),
-            pace: args.speedup,
+            timeout: Duration::from_millis(args.lockstep_timeout_ms.clamp(1, 60_000)),
+            pace: speedup,
         }
     } else {
         TimeMode::RealTime {
-            speedup: args.speedup.unwrap_or(1.0),
+            speedup: speedup.unwrap_or(1.0),
         }
     };
     if let Some(d) = args.duration {
-        cfg.stop_at = Some(secs(d, "--duration")?);
+        cfg.stop_at = Some(seconds("--duration", d, MAX_SIM_SECONDS)?);
     }
+    cfg.check()?;
     Ok(cfg)
 }
 
-#[tokio::main]
-async fn main() -> Result<()> {
+/// Exit codes: 0 a clean run, 2 bad input (a flag, the scenario, a port), 1 a failure while
+/// running.
+const EXIT_BAD_INPUT: u8 = 2;
+const EXIT_FAILED: u8 = 1;
+
+fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -268,8 +288,50 @@ async fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let args = Args::parse();
-    let cfg = build(&args)?;
-    let mut sim = Sim::spawn(cfg).await.context("starting the simulator")?;
+    // Everything the run needs is checked before it starts: the settings, and that the
+    // summary can be written.
+    let prepared = build(&args).and_then(|cfg| {
+        let file = std::fs::File::create(&args.summary)
+            .with_context(|| format!("--summary: cannot create {}", args.summary.display()))?;
+        Ok((cfg, file))
+    });
+    let (cfg, file) = match prepared {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return std::process::ExitCode::from(EXIT_BAD_INPUT);
+        }
+    };
+    let rt = match tokio::runtime::Runtime::new() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return std::process::ExitCode::from(EXIT_FAILED);
+        }
+    };
+    match rt.block_on(run(&args, cfg, file)) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(RunError::BadInput(e)) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(EXIT_BAD_INPUT)
+        }
+        Err(RunError::Failed(e)) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(EXIT_FAILED)
+        }
+    }
+}
+
+enum RunError {
+    /// A port that cannot be bound: the user's to fix.
+    BadInput(anyhow::Error),
+    Failed(anyhow::Error),
+}
+
+async fn run(args: &Args, cfg: SimConfig, file: std::fs::File) -> Result<(), RunError> {
+    let mut sim = Sim::spawn(cfg)
+        .await
+        .map_err(|e| RunError::BadInput(e.into()))?;
     print!("{}", sim.ports());
     use std::io::Write;
     std::io::stdout().flush().ok();
@@ -277,7 +339,7 @@ async fn main() -> Result<()> {
     let finished = tokio::select! {
         s = sim.wait() => Some(s),
         r = tokio::signal::ctrl_c() => {
-            r.context("waiting for Ctrl-C")?;
+            r.context("waiting for Ctrl-C").map_err(RunError::Failed)?;
             None
         }
     };
@@ -285,9 +347,13 @@ async fn main() -> Result<()> {
         Some(s) => s,
         None => sim.stop().await,
     };
-    let json = serde_json::to_string_pretty(&summary)?;
-    std::fs::write(&args.summary, json + "\n")
-        .with_context(|| format!("writing the summary to {}", args.summary.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    serde_json::to_writer_pretty(&mut out, &summary)
+        .map_err(anyhow::Error::from)
+        .and_then(|()| writeln!(out).map_err(anyhow::Error::from))
+        .and_then(|()| out.flush().map_err(anyhow::Error::from))
+        .with_context(|| format!("writing the summary to {}", args.summary.display()))
+        .map_err(RunError::Failed)?;
     tracing::info!(
         collisions = summary.collision_count,
         min_pair_distance = summary.min_pair_distance_m,

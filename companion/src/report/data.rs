@@ -192,6 +192,20 @@ impl<'a> Csv<'a> {
             })
     }
 
+    /// A number that must be finite: a position that is NaN or infinite cannot be drawn.
+    fn finite(&self, fields: &[&str], line: usize, name: &str) -> Result<f64, ReportError> {
+        let v: f64 = self.number(fields, line, name)?;
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(ReportError::Parse {
+                path: self.path.to_owned(),
+                line,
+                message: format!("`{name}` is {v}: a position must be a finite number"),
+            })
+        }
+    }
+
     fn number<T: std::str::FromStr>(
         &self,
         fields: &[&str],
@@ -287,7 +301,7 @@ fn parse_trajectory(path: &Path, n: usize, metrics: &[MetricsRow]) -> Result<Sam
             return Err(bad(format!("uav {uav} but the scenario has n = {n}")));
         }
         seen[sample][uav] = true;
-        positions[sample][uav] = v2(csv.number(&f, ln, "x")?, csv.number(&f, ln, "y")?);
+        positions[sample][uav] = v2(csv.finite(&f, ln, "x")?, csv.finite(&f, ln, "y")?);
         reconfiguring[sample][uav] = csv.field(&f, ln, "active")?.contains('r');
     }
     if let Some(i) = (0..n).find(|&i| seen.iter().all(|s| !s[i])) {

@@ -338,6 +338,29 @@ impl Scenario {
 
 fn parse_error(e: toml::de::Error, text: &str, path: &Path) -> ScenarioError {
     let offset = e.span().map(|s| s.start).unwrap_or(0).min(text.len());
+    // A missing key or section has no line of its own: name it instead of the line the
+    // parser points at (the file's first line for a missing top-level section).
+    if let Some(name) = e
+        .message()
+        .strip_prefix("missing field `")
+        .and_then(|m| m.split('`').next())
+    {
+        let field = if offset == 0 {
+            name.to_owned()
+        } else {
+            format!("{}.{name}", field_at(text, offset))
+        };
+        let what = if offset == 0 {
+            format!("the scenario needs its [{name}] section")
+        } else {
+            "is required".to_owned()
+        };
+        return ScenarioError::Invalid {
+            file: path.to_owned(),
+            field,
+            rule: format!("missing: {what}"),
+        };
+    }
     let before = &text[..offset];
     let line = before.matches('\n').count() + 1;
     let column = offset - before.rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
@@ -478,6 +501,31 @@ width = 0.7
             invalid_field(&format!("{GOOD}\n[mission]\naltitude = -1.0\n")),
             "mission.altitude"
         );
+    }
+
+    #[test]
+    fn bad_inputs_are_named() {
+        let e = parse(&format!(
+            "# a comment\n{}",
+            GOOD.replace("[goal]\nposition = [22.0, 3.5]\n", "")
+        ))
+        .unwrap_err();
+        assert_eq!(e.field(), Some("goal"), "{e}");
+        assert!(e.to_string().contains("needs its [goal] section"), "{e}");
+        assert_eq!(
+            invalid_field(&GOOD.replace("n = 5", "n = 100000")),
+            "formation.n"
+        );
+        let close = GOOD.replace(
+            "center = [-20.0, 3.5]",
+            "center = [-20.0, 3.5]\npositions = [[-20.0, 3.0], [-20.0, 3.05], [-20.0, 4.0], [-19.0, 3.5], [-21.0, 3.5]]",
+        );
+        assert_eq!(invalid_field(&close), "start.positions[1]");
+        let bowtie = format!(
+            "{GOOD}\n[[world.obstacles]]\ntype = \"polygon\"\nvertices = [[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]]\n"
+        );
+        let e = parse(&bowtie).unwrap_err();
+        assert!(e.to_string().contains("crosses itself"), "{e}");
     }
 
     #[test]

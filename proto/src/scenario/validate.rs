@@ -18,6 +18,9 @@ struct Validator<'a> {
     path: &'a Path,
 }
 
+/// The largest formation a scenario may ask for.
+pub const MAX_UAVS: usize = 5000;
+
 impl Validator<'_> {
     fn err(&self, field: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
@@ -106,6 +109,15 @@ impl Validator<'_> {
             return Err(self.err(
                 "formation.n",
                 format!("a formation needs n >= 2 UAVs (got {})", f.n),
+            ));
+        }
+        if f.n > MAX_UAVS {
+            return Err(self.err(
+                "formation.n",
+                format!(
+                    "at most {MAX_UAVS} UAVs (the largest formation the project measures and tests); got {}",
+                    f.n
+                ),
             ));
         }
         self.positive("formation.d", f.d)?;
@@ -278,11 +290,25 @@ impl Validator<'_> {
                         ),
                     ));
                 }
-                let mut out = Vec::with_capacity(ps.len());
+                let mut out: Vec<Vec2> = Vec::with_capacity(ps.len());
                 for (k, &p) in ps.iter().enumerate() {
                     let field = format!("start.positions[{k}]");
                     let p = self.point(&field, p)?;
                     self.outside(&field, p, world)?;
+                    if let Some((j, q)) = out
+                        .iter()
+                        .enumerate()
+                        .find(|(_, q)| (**q - p).norm() < u.r_a)
+                    {
+                        return Err(self.err(
+                            field,
+                            format!(
+                                "must be at least uav.r_a = {} m from start.positions[{j}] (they are {:.3} m apart)",
+                                u.r_a,
+                                (q - p).norm()
+                            ),
+                        ));
+                    }
                     out.push(p);
                 }
                 Some(out)
