@@ -18,6 +18,17 @@ pub const COMMAND_RETRY: Duration = Duration::from_millis(500);
 pub const COMMAND_ATTEMPTS: u8 = 5;
 /// STATUSTEXTs kept for error messages.
 const TEXTS_KEPT: usize = 8;
+/// Heartbeats that must agree before a change of mode or arming is believed: one forged or
+/// corrupt frame does not take a vehicle out of the formation.
+pub const HEARTBEAT_CONFIRMATIONS: u8 = 2;
+/// No position of a vehicle lies farther than this from its origin (m).
+pub const REACH_M: f32 = 100_000.0;
+/// No multirotor moves faster than this (m/s): a sample that says otherwise is dropped.
+pub const SPEED_BOUND: f64 = 30.0;
+/// Slack of the speed bound (m), for estimator steps.
+const JUMP_SLACK_M: f64 = 1.0;
+/// A sample's clock may run ahead of ours by this much between two samples (s).
+const CLOCK_SLACK_S: f64 = 1.0;
 
 /// A COMMAND_LONG for the autopilot of `target_system`.
 pub fn command_long(
@@ -87,6 +98,14 @@ pub struct LinkStats {
     pub reordered: u64,
     /// Telemetry samples dropped because a value was NaN or infinite.
     pub non_finite: u64,
+    /// Telemetry samples dropped as implausible: beyond `REACH_M`, a clock that jumped ahead
+    /// of ours, or a position that moved faster than `SPEED_BOUND`.
+    pub out_of_reach: u64,
+    pub time_jump: u64,
+    pub position_jump: u64,
+    /// Heartbeats whose mode or arming differed from what the link believes and were not (yet)
+    /// confirmed by the next one.
+    pub unconfirmed_heartbeats: u64,
     /// Arrival times of the vehicle's telemetry (the caller's clock), for inter-arrival statistics.
     pub telemetry_arrivals: Vec<Duration>,
 }
@@ -120,6 +139,8 @@ pub struct VehicleLink {
     in_flight: Option<InFlight>,
     pub texts: VecDeque<String>,
     pub stats: LinkStats,
+    /// A changed (custom_mode, armed) seen in this many consecutive heartbeats.
+    pending_state: Option<((u32, bool), u8)>,
 }
 
 impl VehicleLink {
@@ -139,6 +160,7 @@ impl VehicleLink {
             in_flight: None,
             texts: VecDeque::new(),
             stats: LinkStats::default(),
+            pending_state: None,
         }
     }
 
@@ -189,13 +211,29 @@ impl VehicleLink {
                 let armed = hb
                     .base_mode
                     .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                let first = self.stats.heartbeats == 1;
+                let seen = (hb.custom_mode, armed);
+                if !first && seen == (self.custom_mode, self.armed) {
+                    self.pending_state = None;
+                    return;
+                }
+                let votes = match self.pending_state {
+                    Some((s, n)) if s == seen => n + 1,
+                    _ => 1,
+                };
+                if !first && votes < HEARTBEAT_CONFIRMATIONS {
+                    self.pending_state = Some((seen, votes));
+                    self.stats.unconfirmed_heartbeats += 1;
+                    return;
+                }
+                self.pending_state = None;
                 if armed != self.armed {
                     self.armed = armed;
                     events.push(LinkEvent::ArmedChanged(armed));
                 }
                 let mode = self.flavour.and_then(|f| Mode::decode(f, hb.custom_mode));
                 // Every change of custom_mode counts, also between modes outside `Mode`.
-                if hb.custom_mode != self.custom_mode || self.stats.heartbeats == 1 {
+                if hb.custom_mode != self.custom_mode || first {
                     self.custom_mode = hb.custom_mode;
                     self.mode = mode;
                     events.push(LinkEvent::ModeChanged(mode));
@@ -209,6 +247,20 @@ impl VehicleLink {
                     self.stats.non_finite += 1;
                     return;
                 }
+                if [p.x, p.y, p.z].iter().any(|v| v.abs() > REACH_M) {
+                    self.stats.out_of_reach += 1;
+                    return;
+                }
+                if let Some(prev) = &self.telemetry
+                    && p.time_boot_ms > prev.time_boot_ms
+                {
+                    let ahead = f64::from(p.time_boot_ms - prev.time_boot_ms) / 1e3;
+                    let ours = now.saturating_sub(prev.received).as_secs_f64();
+                    if ahead > ours + CLOCK_SLACK_S {
+                        self.stats.time_jump += 1;
+                        return;
+                    }
+                }
                 let sampled = match self.clock.date(p.time_boot_ms, now) {
                     Dated::Fresh(t) => t,
                     Dated::Late => {
@@ -216,6 +268,17 @@ impl VehicleLink {
                         return;
                     }
                 };
+                if let Some(prev) = &self.telemetry {
+                    let d = ((p.x - prev.ned[0]).powi(2)
+                        + (p.y - prev.ned[1]).powi(2)
+                        + (p.z - prev.ned[2]).powi(2))
+                    .sqrt();
+                    let dt = sampled.saturating_sub(prev.sampled).as_secs_f64();
+                    if f64::from(d) > SPEED_BOUND * dt + JUMP_SLACK_M {
+                        self.stats.position_jump += 1;
+                        return;
+                    }
+                }
                 let serial = self.telemetry.map_or(0, |t| t.serial + 1);
                 self.telemetry = Some(Telemetry {
                     time_boot_ms: p.time_boot_ms,
@@ -371,9 +434,17 @@ mod tests {
         assert_eq!(l.mode, Some(Mode::Offboard));
         assert!(ev.contains(&LinkEvent::FirstHeartbeat(Flavour::Px4)));
         ev.clear();
+        // A change is believed on the second heartbeat that shows it.
+        l.handle(
+            Duration::from_millis(500),
+            &hdr(1),
+            &heartbeat(6 << 16, true),
+            &mut ev,
+        );
+        assert!(ev.is_empty() && !l.armed);
         l.handle(
             Duration::from_secs(1),
-            &hdr(1),
+            &hdr(2),
             &heartbeat(6 << 16, true),
             &mut ev,
         );
@@ -381,6 +452,20 @@ mod tests {
         assert!(l.alive(Duration::from_secs(3), Duration::from_secs(3)));
         assert_eq!(l.last_heartbeat, Some(Duration::from_secs(1)));
         assert!(!l.alive(Duration::from_millis(4001), Duration::from_secs(3)));
+        // One forged heartbeat (AUTO.LOITER) between two true ones changes nothing.
+        ev.clear();
+        let loiter = (4 << 16) | (3 << 24);
+        for (k, cm) in [(3u8, loiter), (4, 6 << 16), (5, 6 << 16)] {
+            l.handle(
+                Duration::from_secs(1),
+                &hdr(k),
+                &heartbeat(cm, true),
+                &mut ev,
+            );
+        }
+        assert!(ev.is_empty(), "{ev:?}");
+        assert_eq!(l.mode, Some(Mode::Offboard));
+        assert_eq!(l.stats.unconfirmed_heartbeats, 2);
         // Another system's heartbeat is not ours.
         let other = MavHeader {
             system_id: 4,
@@ -392,7 +477,50 @@ mod tests {
             &heartbeat(0, false),
             &mut ev,
         );
+        l.handle(
+            Duration::from_secs(2),
+            &other,
+            &heartbeat(0, false),
+            &mut ev,
+        );
         assert_eq!(l.mode, Some(Mode::Offboard));
+    }
+
+    #[test]
+    fn implausible_samples_are_dropped_with_their_reason() {
+        let mut l = VehicleLink::new(3, Some(Flavour::Px4));
+        let mut ev = Vec::new();
+        let pos = |t: u32, x: f32| {
+            MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: t,
+                x,
+                ..Default::default()
+            })
+        };
+        let ms = Duration::from_millis;
+        l.handle(ms(0), &hdr(0), &pos(100_000, 1.0), &mut ev);
+        // 20 ms later: 1e30 m, NaN, a 10 m jump, and a clock 4e6 s ahead.
+        l.handle(ms(20), &hdr(1), &pos(100_020, 1e30), &mut ev);
+        l.handle(ms(20), &hdr(2), &pos(100_020, f32::NAN), &mut ev);
+        l.handle(ms(20), &hdr(3), &pos(100_020, 11.0), &mut ev);
+        l.handle(ms(20), &hdr(4), &pos(4_000_000_000, 1.0), &mut ev);
+        let st = &l.stats;
+        assert_eq!(
+            (
+                st.out_of_reach,
+                st.non_finite,
+                st.position_jump,
+                st.time_jump
+            ),
+            (1, 1, 1, 1)
+        );
+        // The true stream goes on.
+        l.handle(ms(40), &hdr(5), &pos(100_040, 1.04), &mut ev);
+        assert_eq!(l.telemetry.unwrap().time_boot_ms, 100_040);
+        // A reboot: time_boot_ms starts again; accepted.
+        l.handle(ms(5000), &hdr(6), &pos(300, 1.0), &mut ev);
+        assert_eq!(l.telemetry.unwrap().time_boot_ms, 300);
+        assert_eq!(l.clock.reboots, 1);
     }
 
     #[test]

@@ -391,3 +391,148 @@ fn after_a_stall_buffered_samples_are_not_answered_as_fresh() {
         r.events
     );
 }
+
+fn forged(sys: u8, seq: u8, msg: &mavlink::dialects::ardupilotmega::MavMessage) -> Vec<u8> {
+    let h = mavlink::MavHeader {
+        system_id: u32::from(sys),
+        component_id: 1,
+        sequence: seq,
+    };
+    proto::wire::frame(h, msg)
+}
+
+fn forged_position(t_ms: u32, x: f32) -> mavlink::dialects::ardupilotmega::MavMessage {
+    mavlink::dialects::ardupilotmega::MavMessage::LOCAL_POSITION_NED(
+        mavlink::dialects::ardupilotmega::LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t_ms,
+            x,
+            y: 0.0,
+            z: -5.0,
+            ..Default::default()
+        },
+    )
+}
+
+fn forged_loiter_heartbeat() -> mavlink::dialects::ardupilotmega::MavMessage {
+    use mavlink::dialects::ardupilotmega::*;
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: Mode_loiter(),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+#[allow(non_snake_case)]
+fn Mode_loiter() -> u32 {
+    proto::autopilot::Mode::Loiter.encode(Flavour::Px4).unwrap()
+}
+
+#[test]
+fn forged_frames_change_nothing_and_are_counted() {
+    let sc = narrow_passage();
+    let o = || SitlOptions::new(Flavour::Px4);
+    let (_, clean) = memory_flight("forge-clean", sc.clone(), o());
+    // A forger elsewhere on the network, speaking for system 3 (vehicle 2): positions and a
+    // heartbeat in AUTO.LOITER, every 20 ms between 15 and 20 s.
+    let elsewhere: std::net::SocketAddr = "10.0.0.66:5555".parse().unwrap();
+    let mut inject = Vec::new();
+    for k in 0..250u32 {
+        let t = Duration::from_millis(15_000 + 20 * u64::from(k));
+        let msg = if k % 50 == 0 {
+            forged_loiter_heartbeat()
+        } else {
+            forged_position(15_000 + 20 * k, -3.0)
+        };
+        inject.push((t, elsewhere, 2, forged(3, k as u8, &msg)));
+    }
+    let (r, out) = memory_flight_with(
+        "forge-elsewhere",
+        sc.clone(),
+        o(),
+        Hooks {
+            inject,
+            ..Hooks::default()
+        },
+    );
+    assert_safe(&r, sc.params.r_a);
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    assert_eq!(
+        timing["routing"]["foreign_source"], 250,
+        "{}",
+        timing["routing"]
+    );
+    assert_eq!(
+        std::fs::read(clean.join("trajectory.csv")).unwrap(),
+        std::fs::read(out.join("trajectory.csv")).unwrap(),
+        "the forged frames moved nothing"
+    );
+
+    // The same forger behind the vehicle's own address (a spoofed source): wild samples are
+    // dropped as implausible, one heartbeat does not take the vehicle out of the formation.
+    let own: std::net::SocketAddr = "127.0.0.1:40003".parse().unwrap();
+    // Each 5 ms after a true sample, stamped with its own (newer) time.
+    let at = |k: u32| 16_005 + 20 * k;
+    let wild = [
+        forged_position(at(0), 1e30),
+        forged_position(at(1), f32::NAN),
+        forged_position(at(2), 1000.0),
+        forged_position(4_000_000_000, 0.0),
+        forged_loiter_heartbeat(),
+    ];
+    let inject = wild
+        .iter()
+        .zip(0u32..)
+        .map(|(m, k)| {
+            (
+                Duration::from_millis(u64::from(at(k))),
+                own,
+                2,
+                forged(3, 200 + k as u8, m),
+            )
+        })
+        .collect();
+    let (r, out) = memory_flight_with(
+        "forge-own",
+        sc.clone(),
+        o(),
+        Hooks {
+            inject,
+            ..Hooks::default()
+        },
+    );
+    assert_safe(&r, sc.params.r_a);
+    assert!(
+        !r.events.iter().any(|e| matches!(e, Event::Left { .. })),
+        "{:?}",
+        r.events
+    );
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    let v = &timing["vehicles"][2];
+    for key in [
+        "dropped_out_of_reach",
+        "dropped_non_finite",
+        "dropped_position_jump",
+        "dropped_time_jump",
+    ] {
+        assert_eq!(v[key], 1, "{key}: {v}");
+    }
+    let clean_timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(clean.join("timing.json")).unwrap()).unwrap();
+    let unconfirmed = |t: &serde_json::Value| t["vehicles"][2]["unconfirmed_heartbeats"].as_u64();
+    assert_eq!(
+        unconfirmed(&timing),
+        unconfirmed(&clean_timing).map(|n| n + 1),
+        "the forged heartbeat is the one more not believed"
+    );
+    assert_eq!(
+        std::fs::read(clean.join("trajectory.csv")).unwrap(),
+        std::fs::read(out.join("trajectory.csv")).unwrap(),
+        "the forged frames moved nothing"
+    );
+}

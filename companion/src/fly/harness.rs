@@ -52,6 +52,9 @@ pub struct Hooks<'a> {
     /// The companion stalls over `[from, to)`: nothing reaches it, and what the vehicles sent
     /// meanwhile arrives at `to` at once (as the kernel hands over a stopped process's queue).
     pub stall: Option<(Duration, Duration)>,
+    /// Datagrams that reach the companion from elsewhere: (time, source address, the vehicle
+    /// whose link they arrive on, bytes). A forger on the network.
+    pub inject: Vec<(Duration, SocketAddr, usize, Vec<u8>)>,
 }
 
 impl Default for Hooks<'_> {
@@ -60,6 +63,7 @@ impl Default for Hooks<'_> {
             tap: Box::new(|_, _, _, _| true),
             interrupt_at: None,
             stall: None,
+            inject: Vec::new(),
         }
     }
 }
@@ -75,7 +79,10 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         mut tap,
         mut interrupt_at,
         stall,
+        mut inject,
     } = hooks;
+    inject.sort_by_key(|d| d.0);
+    let mut inject = std::collections::VecDeque::from(inject);
     let sc = &opts.scenario;
     let Some(rig) = &opts.sitl else {
         bail!("an in-memory flight needs the bundled SITL (--sitl)");
@@ -158,6 +165,10 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
             core.handle_timeout(now);
             continue;
         }
+        while inject.front().is_some_and(|d| d.0 <= now) {
+            let (_, from, v, bytes) = inject.pop_front().expect("checked");
+            core.handle_datagram(now, core.link_of(v), from, &bytes);
+        }
         if let Some(t) = interrupt_at.filter(|&t| t <= now) {
             core.interrupt(t.max(now));
             interrupt_at = None;
@@ -170,6 +181,9 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         }
         if let Some(t) = interrupt_at {
             next = next.min(t);
+        }
+        if let Some(d) = inject.front() {
+            next = next.min(d.0);
         }
         if next > TIME_LIMIT {
             bail!("the in-memory flight did not finish within {TIME_LIMIT:?} of flight time");

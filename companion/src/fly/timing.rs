@@ -53,6 +53,14 @@ pub struct VehicleTiming {
     pub reordered: u64,
     /// Well-framed frames of message ids the dialect does not know (skipped whole).
     pub unknown_message_frames: u64,
+    /// Telemetry dropped as implausible, by reason: NaN or infinite, beyond reach, a clock
+    /// that jumped ahead of ours, a position that moved faster than any multirotor.
+    pub dropped_non_finite: u64,
+    pub dropped_out_of_reach: u64,
+    pub dropped_time_jump: u64,
+    pub dropped_position_jump: u64,
+    /// Heartbeats whose changed mode or arming was not confirmed by the next one.
+    pub unconfirmed_heartbeats: u64,
     pub setpoints_sent: usize,
     pub setpoint_interval_ms: Percentiles,
     /// |interval - dt| of consecutive set-points.
@@ -91,6 +99,11 @@ impl VehicleTiming {
             late_frames: link.seq.reordered,
             reordered: link.reordered,
             unknown_message_frames: link.unknown_frames,
+            dropped_non_finite: link.non_finite,
+            dropped_out_of_reach: link.out_of_reach,
+            dropped_time_jump: link.time_jump,
+            dropped_position_jump: link.position_jump,
+            unconfirmed_heartbeats: link.unconfirmed_heartbeats,
             setpoints_sent: setpoints.len(),
             setpoint_jitter_ms: Percentiles::of(sp.iter().map(|x| (x - dt_ms).abs()).collect()),
             setpoint_interval_ms: Percentiles::of(sp),
