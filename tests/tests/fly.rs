@@ -432,6 +432,55 @@ fn Mode_loiter() -> u32 {
 }
 
 #[test]
+fn a_vehicle_sent_to_hold_as_it_falls_silent_and_then_lost_ends_nothing() {
+    // The leader dies at 18 s, but one more heartbeat of it arrives at 18.5 s (as when its
+    // last heartbeat trails its last position): at 21 s it has no position yet is still heard,
+    // so it is sent to hold; at 21.5 s it is lost, and the hold command is never answered.
+    // That unanswered command is no start-up failure: the other four finish.
+    use mavlink::dialects::ardupilotmega::*;
+    let sc = narrow_passage();
+    let mut o = SitlOptions::new(Flavour::Px4);
+    o.kill = vec![(2, Duration::from_secs(18))];
+    let offboard = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: proto::autopilot::Mode::Offboard
+            .encode(Flavour::Px4)
+            .unwrap(),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let own: std::net::SocketAddr = "127.0.0.1:40003".parse().unwrap();
+    let inject = vec![(
+        Duration::from_millis(18_500),
+        own,
+        2,
+        forged(3, 0, &offboard),
+    )];
+    let (r, out) = memory_flight_with(
+        "held-then-lost",
+        sc.clone(),
+        o,
+        Hooks {
+            inject,
+            ..Hooks::default()
+        },
+    );
+    assert_eq!(r.outcome, Outcome::Reached, "{:?}", r.events);
+    assert_safe(&r, sc.params.r_a);
+    assert_eq!(flying_at_end(&out), vec![0, 1, 3, 4]);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, Event::Left { system_id: 3, why } if why.contains("no position"))),
+        "{:?}",
+        r.events
+    );
+}
+
+#[test]
 fn forged_frames_change_nothing_and_are_counted() {
     let sc = narrow_passage();
     let o = || SitlOptions::new(Flavour::Px4);

@@ -330,7 +330,15 @@ impl FlightCore {
                         ending::on_command_done(v, &mut cx, cmd, outcome, land);
                         Ok(())
                     }
-                    _ => startup::on_command_done(v, &mut cx, cmd, outcome),
+                    State::Connect(_) | State::Px4(_) | State::ArduPilot(_) | State::Ready => {
+                        startup::on_command_done(v, &mut cx, cmd, outcome)
+                    }
+                    // An answer, or its absence, from a vehicle we are done with: a vehicle
+                    // sent to hold as it fell silent and then lost is no start-up failure.
+                    State::Formation | State::Out | State::Done => {
+                        tracing::debug!(system = sys, ?cmd, ?outcome, "late command outcome");
+                        Ok(())
+                    }
                 };
                 self.check(r);
             }
