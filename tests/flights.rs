@@ -19,10 +19,12 @@ pub fn out_dir(name: &str) -> PathBuf {
     d
 }
 
-fn options(name: &str, sc: Scenario, sitl: SitlOptions, land: bool) -> (FlyOptions, PathBuf) {
+pub fn options(name: &str, sc: Scenario, sitl: SitlOptions, land: bool) -> (FlyOptions, PathBuf) {
     let out = out_dir(name);
     let mut o = FlyOptions::new(sc, 1, out.clone());
     o.land = land;
+    // The companion holds the key the SITL holds, as `fly --sitl --signing-key` does.
+    o.signing_key = sitl.signing_key.clone();
     o.sitl = Some(sitl);
     (o, out)
 }

@@ -110,6 +110,11 @@ struct FlyArgs {
     /// Bundled SITL: all vehicles behind one UDP port, told apart by system id.
     #[arg(long, requires = "sitl")]
     sitl_shared_port: bool,
+    /// MAVLink 2 signing key file (64 hex digits or 32 raw bytes): everything sent is signed
+    /// and only correctly signed, fresh frames are accepted. Overrides the scenario's
+    /// `mission.signing_key`; with --sitl the bundled SITL holds the same key.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
     /// Treat every vehicle as this autopilot instead of detecting it from HEARTBEAT.
     #[arg(long)]
     flavour: Option<proto::autopilot::Flavour>,
@@ -283,6 +288,20 @@ fn sitl_options(a: &FlyArgs) -> Result<Option<companion::fly::SitlOptions>> {
     Ok(Some(o))
 }
 
+/// The flight's signing key: the flag's file, else the scenario's.
+fn signing_key(a: &FlyArgs, sc: &Scenario) -> Result<Option<proto::signing::Key>> {
+    use proto::signing::Key;
+    if let Some(p) = &a.signing_key {
+        return Ok(Some(Key::load(p).context("--signing-key")?));
+    }
+    match sc.signing_key_file() {
+        Some(p) => Ok(Some(Key::load(&p).with_context(|| {
+            format!("{}: field `mission.signing_key`", sc.source.display())
+        })?)),
+        None => Ok(None),
+    }
+}
+
 /// `companion fly`: see [`EXIT_UNSAFE`] and the README for the exit codes.
 fn fly(a: FlyArgs) -> Result<ExitCode> {
     use companion::fly::Outcome;
@@ -291,9 +310,13 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
     let mut opts = companion::fly::FlyOptions::new(sc, seed, a.out.clone());
     opts.land = a.land;
     opts.flavour = a.flavour;
+    opts.signing_key = signing_key(&a, &opts.scenario)?;
     #[cfg(feature = "sitl")]
     {
         opts.sitl = sitl_options(&a)?;
+        if let Some(s) = &mut opts.sitl {
+            s.signing_key = opts.signing_key.clone();
+        }
         opts.in_memory = a.in_memory;
     }
     #[cfg(not(feature = "sitl"))]

@@ -17,6 +17,7 @@ pub mod params;
 pub mod safety;
 pub mod scenario;
 pub mod seq;
+pub mod signing;
 pub mod start;
 pub mod timers;
 pub mod vehicle_clock;

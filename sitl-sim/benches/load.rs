@@ -273,6 +273,8 @@ fn lockstep_inprocess(n: usize, sim_secs: u64) {
         world: proto::World::new(vec![]),
         r_a: 0.3,
         seed: 1,
+        signing_key: None,
+        epoch_us: 0,
     });
     let mut seq = 0u8;
     for i in 0..n {

@@ -67,6 +67,9 @@ pub struct SimConfig {
     pub seed: u64,
     /// Stop by itself at this sim time.
     pub stop_at: Option<Duration>,
+    /// MAVLink 2 signing key of every vehicle: they sign what they send and act only on
+    /// correctly signed, fresh frames.
+    pub signing_key: Option<proto::signing::Key>,
 }
 
 impl SimConfig {
@@ -118,6 +121,7 @@ impl SimConfig {
             vehicle_faults: vec![],
             seed: 1,
             stop_at: None,
+            signing_key: None,
         }
     }
 
@@ -198,7 +202,8 @@ impl SimConfig {
     /// The pure fleet these settings describe: one vehicle per origin, its home offset by its
     /// spawn point, with the model, boot delay and faults. Used by [`Sim::spawn`] and by
     /// in-memory runs that drive the fleet without sockets.
-    pub fn fleet_config(&self) -> FleetConfig {
+    /// The fleet, its signing clock reading Unix time `epoch_us` (us) at sim time zero.
+    pub fn fleet_config(&self, epoch_us: u64) -> FleetConfig {
         let n = self.origins.len();
         let mut faults = vec![self.faults.clone(); n];
         for (i, f) in &self.vehicle_faults {
@@ -228,6 +233,8 @@ impl SimConfig {
             world: self.world.clone(),
             r_a: self.r_a,
             seed: self.seed,
+            signing_key: self.signing_key.clone(),
+            epoch_us,
         }
     }
 

@@ -81,7 +81,7 @@ impl Sim {
             vehicles,
         };
 
-        let fleet = Fleet::new(cfg.fleet_config());
+        let fleet = Fleet::new(cfg.fleet_config(proto::clock::unix_us()));
 
         let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
         let mut readers = Vec::new();

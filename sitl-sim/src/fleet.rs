@@ -6,10 +6,11 @@ use crate::monitor::Monitor;
 pub use crate::monitor::{CollisionEvent, CollisionKind};
 use crate::unknown::{COMMAND_ACK_ID, unknown_commands};
 use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
-use crate::wire::{self, WireStats};
+use crate::wire::{self, Frame, WireStats};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
 use mavlink::{MavHeader, Message};
 use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
+use proto::signing::{Key, Signing, SigningStats, Stamp, Verdict};
 use proto::{Vec2, World};
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -19,6 +20,8 @@ pub const COLLISION_PERIOD: Duration = Duration::from_millis(10);
 /// Lock-step: consecutive unanswered telemetry samples after which a vehicle's client counts
 /// as silent and the vehicle stops holding the clock, until the client echoes again.
 const OPT_OUT_AFTER_TIMEOUTS: u32 = 3;
+/// The link id of the vehicles' signatures (each vehicle is its own system).
+const SIGNING_LINK_ID: u8 = 0;
 
 /// Where a datagram came in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,6 +47,8 @@ pub struct VehicleSummary {
     pub lockstep_timeouts: u64,
     /// Frames whose target system was another vehicle (ignored).
     pub frames_for_others: u64,
+    /// Frames accepted and refused by signature, when the run has a key.
+    pub signing: Option<SigningStats>,
 }
 
 /// What a run leaves behind: written as JSON by the binary, returned by `SimHandle::stop`.
@@ -90,6 +95,31 @@ struct Member {
     wire: WireStats,
     lock: LockState,
     frames_for_others: u64,
+    /// The autopilot's signing: it signs what it sends and accepts only signed frames.
+    signing: Option<Signing>,
+}
+
+impl Member {
+    /// One frame from this vehicle, signed when it has a key.
+    fn frame(&mut self, now: Duration, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: u32::from(self.v.config().system_id),
+            component_id: AUTOPILOT_COMPONENT,
+            sequence: self.seq,
+        };
+        self.seq = self.seq.wrapping_add(1);
+        match &mut self.signing {
+            Some(s) => s.frame(now, header, msg),
+            None => wire::frame(header, msg),
+        }
+    }
+
+    /// Whether the frame `raw` heard at `now` may be acted on.
+    fn admits(&mut self, now: Duration, raw: &[u8]) -> bool {
+        self.signing
+            .as_mut()
+            .is_none_or(|s| s.check(now, raw) == Verdict::Accepted)
+    }
 }
 
 /// The whole simulated fleet.
@@ -116,6 +146,10 @@ pub struct FleetConfig {
     pub world: World,
     pub r_a: f64,
     pub seed: u64,
+    /// MAVLink 2 signing key of every vehicle.
+    pub signing_key: Option<Key>,
+    /// Unix time (us) at sim time zero: the vehicles' signing clock.
+    pub epoch_us: u64,
 }
 
 impl Fleet {
@@ -146,6 +180,9 @@ impl Fleet {
                     timeouts: 0,
                 },
                 frames_for_others: 0,
+                signing: cfg.signing_key.clone().map(|k| {
+                    Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(cfg.epoch_us))
+                }),
             })
             .collect();
         Self {
@@ -237,7 +274,10 @@ impl Fleet {
         let mut hit = [false; 256];
         let members = &mut self.members;
         let mut unroutable = 0u64;
-        wire::parse_datagram(bytes, &mut stats, |h, msg| {
+        wire::parse_frames(bytes, &mut stats, |f| {
+            let Frame::Message(h, msg, raw) = f else {
+                return;
+            };
             let target = msg.target_system_id();
             let dests: Box<dyn Iterator<Item = usize>> = match (route, target) {
                 (Route::Vehicle(i), _) => Box::new(std::iter::once(i)),
@@ -254,7 +294,7 @@ impl Fleet {
             };
             for i in dests {
                 let m = &mut members[i];
-                if m.dead {
+                if m.dead || !m.admits(now, raw) {
                     continue;
                 }
                 if let Some(t) = target
@@ -303,7 +343,7 @@ impl Fleet {
     /// because the generated types cannot hold an unknown command either.
     fn answer_unknown_commands(&mut self, route: Route, bytes: &[u8]) {
         let now = self.now;
-        for (sys, comp, command) in unknown_commands(bytes) {
+        for (sys, comp, command, frame) in unknown_commands(bytes) {
             let target = match route {
                 Route::Vehicle(i) => Some(i),
                 Route::Shared => self
@@ -314,7 +354,11 @@ impl Fleet {
             let Some(i) = target else { continue };
             let m = &mut self.members[i];
             let me = m.v.config().system_id;
-            if m.dead || !(sys == me || sys == 0) || !(comp == AUTOPILOT_COMPONENT || comp == 0) {
+            if m.dead
+                || !(sys == me || sys == 0)
+                || !(comp == AUTOPILOT_COMPONENT || comp == 0)
+                || !m.admits(now, &bytes[frame])
+            {
                 continue;
             }
             m.v.count_unsupported_command();
@@ -327,6 +371,10 @@ impl Fleet {
             f.push(MavResult::MAV_RESULT_UNSUPPORTED as u8);
             let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(COMMAND_ACK_ID));
             f.extend_from_slice(&crc.to_le_bytes());
+            if let Some(s) = &mut m.signing {
+                let stamp = s.epoch.after(now);
+                f = s.signer.sign_frame(stamp, &f).expect("a whole COMMAND_ACK frame");
+            }
             m.outbound.push(now, (None, f));
         }
     }
@@ -360,17 +408,12 @@ impl Fleet {
                 m.v.handle_timeout(now);
             }
             while let Some(msg) = m.v.poll_transmit() {
-                let header = MavHeader {
-                    system_id: u32::from(m.v.config().system_id),
-                    component_id: AUTOPILOT_COMPONENT,
-                    sequence: m.seq,
-                };
-                m.seq = m.seq.wrapping_add(1);
                 let lpn = match &msg {
                     MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
                     _ => None,
                 };
-                m.outbound.push(now, (lpn, wire::frame(header, &msg)));
+                let frame = m.frame(now, &msg);
+                m.outbound.push(now, (lpn, frame));
             }
             while let Some((lpn, bytes)) = m.outbound.pop_due(now) {
                 if let Some(ms) = lpn {
@@ -469,6 +512,7 @@ impl Fleet {
                 outbound_faults: m.outbound.stats(),
                 lockstep_timeouts: m.lock.timeouts,
                 frames_for_others: m.frames_for_others,
+                signing: m.signing.as_ref().map(|s| s.verifier.stats),
             })
             .collect();
         Summary {
@@ -487,94 +531,4 @@ impl Fleet {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd};
-    use proto::autopilot::Flavour;
-    use proto::v2;
-
-    fn fleet(n: usize, r_a: f64, origins: Vec<Vec2>) -> Fleet {
-        Fleet::new(FleetConfig {
-            vehicles: (0..n)
-                .map(|i| VehicleConfig::new(Flavour::Px4, proto::autopilot::system_id(i)))
-                .collect(),
-            origins,
-            faults: vec![FaultSpec::default(); n],
-            world: World::new(vec![]),
-            r_a,
-            seed: 1,
-        })
-    }
-
-    const GCS: MavHeader = MavHeader {
-        system_id: 255,
-        component_id: 190,
-        sequence: 0,
-    };
-
-    #[test]
-    fn unknown_command_ids_are_answered_unsupported() {
-        let mut f = fleet(1, 0.3, vec![v2(0.0, 0.0)]);
-        let mut frame = wire::frame(
-            GCS,
-            &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: 1.0,
-                command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                target_system: 1,
-                target_component: 1,
-                ..Default::default()
-            }),
-        );
-        // Put command id 0xBEEF in (payload bytes 28-29) and fix the CRC.
-        let len = frame[1] as usize;
-        frame[10 + 28] = 0xEF;
-        frame[10 + 29] = 0xBE;
-        let crc = mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(76));
-        frame[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
-        f.on_datagram(Route::Vehicle(0), &frame, |_| {});
-        f.advance(Duration::from_millis(1));
-        let mut acks = vec![];
-        while let Some((_, b)) = f.poll_transmit() {
-            if b[7] == 77 {
-                acks.push(b);
-            }
-        }
-        assert_eq!(acks.len(), 1);
-        assert_eq!(&acks[0][10..13], &[0xEF, 0xBE, 3]);
-        // A well-formed frame the receiver checks like any other.
-        let crc = mavlink::calculate_crc(&acks[0][1..13], MavMessage::extra_crc(77));
-        assert_eq!(&acks[0][13..15], &crc.to_le_bytes());
-        assert_eq!(f.summary().vehicles[0].vehicle.commands_rejected, 1);
-    }
-
-    #[test]
-    fn pair_collisions_open_and_close() {
-        let mut f = fleet(2, 0.5, vec![v2(0.0, 0.0), v2(0.0, 0.4)]);
-        f.advance(Duration::from_millis(50));
-        let s = f.summary();
-        assert_eq!(s.collision_count, 1);
-        assert_eq!(s.collisions[0].kind, CollisionKind::Pair { a: 0, b: 1 });
-        assert!((s.min_pair_distance_m - 0.4).abs() < 1e-9);
-        assert!(s.collisions[0].end_s >= 0.04);
-    }
-
-    #[test]
-    fn a_killed_vehicle_goes_silent() {
-        let mut f = fleet(2, 0.3, vec![v2(0.0, 0.0), v2(0.0, 2.0)]);
-        f.advance(Duration::from_secs(1));
-        while f.poll_transmit().is_some() {}
-        f.kill(0);
-        while f.now() < Duration::from_secs(3) {
-            let next = f.poll_timeout().min(Duration::from_secs(3));
-            f.advance(next);
-        }
-        let mut from = [0usize; 2];
-        while let Some((i, _)) = f.poll_transmit() {
-            from[i] += 1;
-        }
-        assert_eq!(from[0], 0);
-        assert!(from[1] > 50);
-        assert!(f.is_dead(0));
-        assert!(!f.vehicle(0).snapshot().armed);
-    }
-}
+mod tests;

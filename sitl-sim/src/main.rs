@@ -5,6 +5,7 @@ use clap::Parser;
 use proto::Scenario;
 use proto::autopilot::Flavour;
 use proto::flags::{millis, positive, probability, seconds, within};
+use proto::signing::Key;
 use sitl_sim::driver::RemotePlan;
 use sitl_sim::{FaultSpec, Sim, SimConfig, TimeMode};
 use std::net::IpAddr;
@@ -109,6 +110,11 @@ struct Args {
     /// Stop after this many seconds of sim time.
     #[arg(long)]
     duration: Option<f64>,
+    /// MAVLink 2 signing key file (64 hex digits or 32 raw bytes): every vehicle signs what it
+    /// sends and acts only on correctly signed, fresh frames. Overrides the scenario's
+    /// `mission.signing_key`.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<PathBuf>,
     /// Where to write the run summary (collisions, counters) at exit.
     #[arg(long, default_value = "sitl-summary.json")]
     summary: PathBuf,
@@ -122,7 +128,12 @@ fn build(args: &Args) -> Result<SimConfig> {
         Some(p) => {
             let s = Scenario::load(p)?;
             let seed = args.seed.unwrap_or(s.run.seed);
-            let c = SimConfig::from_scenario_seeded(args.flavour, &s, seed)?;
+            let mut c = SimConfig::from_scenario_seeded(args.flavour, &s, seed)?;
+            if let Some(k) = s.signing_key_file() {
+                c.signing_key = Some(Key::load(&k).with_context(|| {
+                    format!("{}: field `mission.signing_key`", s.source.display())
+                })?);
+            }
             if let Some(n) = args.vehicles
                 && n != s.n
             {
@@ -132,6 +143,9 @@ fn build(args: &Args) -> Result<SimConfig> {
         }
         None => SimConfig::new(args.flavour, args.vehicles.unwrap_or(1)),
     };
+    if let Some(k) = &args.signing_key {
+        cfg.signing_key = Some(Key::load(k).context("--signing-key")?);
+    }
     cfg.bind_host = args.bind_host;
     if let Some(b) = args.bind_base {
         cfg.bind_base = (b != 0).then_some(b);

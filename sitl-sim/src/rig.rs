@@ -51,6 +51,8 @@ pub struct RigOptions {
     pub boot_delay: Option<Duration>,
     /// All vehicles behind one port, told apart by system id (as behind a router).
     pub shared_port: bool,
+    /// MAVLink 2 signing key of every vehicle.
+    pub signing_key: Option<proto::signing::Key>,
 }
 
 impl RigOptions {
@@ -64,6 +66,7 @@ impl RigOptions {
             kill: Vec::new(),
             boot_delay: None,
             shared_port: false,
+            signing_key: None,
         }
     }
 
@@ -89,6 +92,7 @@ impl RigOptions {
             })
             .collect();
         cfg.boot_delay = self.boot_delay;
+        cfg.signing_key = self.signing_key.clone();
         if self.shared_port {
             cfg.shared_port = Some(0);
         }
@@ -115,10 +119,11 @@ pub fn fleet_config(
     scenario: &Scenario,
     seed: u64,
     options: &RigOptions,
+    epoch_us: u64,
 ) -> Result<FleetConfig, SimError> {
     let cfg = options.sim_config(scenario, seed)?;
     cfg.check()?;
-    Ok(cfg.fleet_config())
+    Ok(cfg.fleet_config(epoch_us))
 }
 
 /// One simulated vehicle of a running rig.

@@ -7,9 +7,9 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 pub const COMMAND_LONG_ID: u32 = 76;
 pub const COMMAND_ACK_ID: u32 = 77;
 
-/// (target system, target component, command id) of every CRC-valid MAVLink 2 COMMAND_LONG in
-/// `buf` whose command the dialect cannot decode.
-pub fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16)> {
+/// (target system, target component, command id, the frame's place in `buf`) of every
+/// CRC-valid MAVLink 2 COMMAND_LONG in `buf` whose command the dialect cannot decode.
+pub fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16, std::ops::Range<usize>)> {
     let mut out = vec![];
     let mut i = 0;
     while i + 12 <= buf.len() {
@@ -38,7 +38,7 @@ pub fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16)> {
             let mut p = [0u8; 33];
             let n = payload.len().min(33);
             p[..n].copy_from_slice(&payload[..n]);
-            out.push((p[30], p[31], u16::from_le_bytes([p[28], p[29]])));
+            out.push((p[30], p[31], u16::from_le_bytes([p[28], p[29]]), i..i + total));
         }
         i += total;
     }

@@ -16,7 +16,7 @@ use proto::endpoint::Endpoint;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
@@ -38,6 +38,8 @@ pub struct FlyOptions {
     /// virtual clock (deterministic, as fast as the host computes).
     #[cfg(feature = "sitl")]
     pub in_memory: bool,
+    /// MAVLink 2 signing of every link (the bundled SITL needs its own copy in `sitl`).
+    pub signing_key: Option<proto::signing::Key>,
 }
 
 impl FlyOptions {
@@ -53,6 +55,7 @@ impl FlyOptions {
             sitl: None,
             #[cfg(feature = "sitl")]
             in_memory: false,
+            signing_key: None,
         }
     }
 }
@@ -145,13 +148,6 @@ async fn read_loop(link: usize, sock: Arc<UdpSocket>, clock: Clock, tx: mpsc::Se
             }
         }
     }
-}
-
-pub fn unix_us() -> u64 {
-    SystemTime::now()
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(0)
 }
 
 /// The scenario's `[[vehicles]]`.
@@ -264,13 +260,15 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             s.flavour = Some(f);
         }
     }
-    let epoch = unix_us().saturating_sub(clock.now().as_micros() as u64);
+    let epoch = proto::clock::unix_us().saturating_sub(clock.now().as_micros() as u64);
     let mut core = FlightCore::new(
         sc,
         specs.clone(),
         CoreOptions {
             land: opts.land,
-            tlog_epoch_us: Some(epoch),
+            epoch_us: epoch,
+            tlog: true,
+            signing_key: opts.signing_key.clone(),
         },
     )
     .with_context(|| format!("{}: field `vehicles`", sc.source.display()))?;

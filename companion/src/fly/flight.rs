@@ -10,7 +10,7 @@
 use super::ending;
 use super::event::{Event, Outcome};
 use super::formation::Formation;
-use super::outbox::{Outbox, Output, TlogBuffer};
+use super::outbox::{Outbox, Output, SIGNING_LINK_ID, TlogBuffer};
 use super::routing::{DuplicateSystem, Route, RouteStats, Routing};
 use super::spec::{HEARTBEAT_PERIOD, Limits, VehicleSpec};
 use super::startup;
@@ -22,6 +22,7 @@ use proto::autopilot::{Mode, gcs_heartbeat};
 use proto::endpoint::Endpoint;
 use proto::link::{LinkEvent, VehicleLink};
 use proto::scenario::Scenario;
+use proto::signing::{Key, Signing, SigningStats, Stamp, Verdict};
 use proto::timers::Timers;
 use proto::wire::{self, Frame, WireStats};
 use std::net::SocketAddr;
@@ -52,8 +53,12 @@ impl Phase {
 pub struct CoreOptions {
     /// Land every vehicle at the end (after the goal or a vehicle lost to `land_all`).
     pub land: bool,
-    /// Keep a .tlog in memory, timestamped from this Unix time (us) at flight time zero.
-    pub tlog_epoch_us: Option<u64>,
+    /// Unix time (us) at flight time zero: the .tlog's timestamps and the signing clock.
+    pub epoch_us: u64,
+    /// Keep a .tlog in memory.
+    pub tlog: bool,
+    /// MAVLink 2 signing: sign everything sent, and accept only correctly signed frames.
+    pub signing_key: Option<Key>,
 }
 
 pub struct FlightCore {
@@ -87,7 +92,14 @@ impl FlightCore {
         timers.set(Timer::GcsHeartbeat, Duration::ZERO);
         timers.set(Timer::Connect, lim.connect);
         Ok(Self {
-            out: Outbox::new(routing, n, opts.tlog_epoch_us.map(TlogBuffer::new)),
+            out: Outbox::new(
+                routing,
+                n,
+                opts.tlog.then(|| TlogBuffer::new(opts.epoch_us)),
+                opts.signing_key.map(|k| {
+                    Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(opts.epoch_us))
+                }),
+            ),
             vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
             formation: Formation::new(scenario, n),
             stepper: Stepper::new(scenario),
@@ -141,6 +153,11 @@ impl FlightCore {
         self.wire
     }
 
+    /// Frames accepted and refused by signature; `None` when the flight is not signed.
+    pub fn signing_stats(&self) -> Option<SigningStats> {
+        self.out.signing.as_ref().map(|s| s.verifier.stats)
+    }
+
     pub fn route_stats(&self) -> RouteStats {
         self.out.routing.stats
     }
@@ -186,6 +203,7 @@ impl FlightCore {
         let now = self.advance_clock(now);
         let mut frames = std::mem::take(&mut self.frames);
         let tlog = &mut self.out.tlog;
+        let signing = &mut self.out.signing;
         wire::parse_frames(bytes, &mut self.wire, |f| {
             let (h, m, raw) = match f {
                 Frame::Message(h, m, raw) => (h, Some(m), raw),
@@ -193,6 +211,12 @@ impl FlightCore {
             };
             if let Some(t) = tlog.as_mut() {
                 t.record(now, raw);
+            }
+            if signing
+                .as_mut()
+                .is_some_and(|s| s.check(now, raw) != Verdict::Accepted)
+            {
+                return;
             }
             frames.push((h, m));
         });
@@ -487,7 +511,24 @@ impl FlightCore {
             })
             .collect();
         if !missing.is_empty() {
-            self.fail(format!("timed out waiting for {}", missing.join(", ")));
+            let refused = self
+                .signing_stats()
+                .filter(|s| s.rejected() > 0)
+                .map(|s| {
+                    format!(
+                        "; {} frames refused by signature ({} unsigned, {} badly signed, {} replayed, {} stale): do both ends hold the same key?",
+                        s.rejected(),
+                        s.unsigned,
+                        s.bad_signature,
+                        s.replayed,
+                        s.stale
+                    )
+                })
+                .unwrap_or_default();
+            self.fail(format!(
+                "timed out waiting for {}{refused}",
+                missing.join(", ")
+            ));
         }
     }
 

@@ -88,7 +88,10 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         bail!("an in-memory flight needs the bundled SITL (--sitl)");
     };
     let wall = Instant::now();
-    let cfg = sitl_sim::rig::fleet_config(sc, opts.seed, rig).context("the bundled SITL")?;
+    // One virtual clock for both sides: the fleet's signing time is the companion's.
+    let epoch_us = proto::clock::unix_us();
+    let cfg = sitl_sim::rig::fleet_config(sc, opts.seed, rig, epoch_us)
+        .context("the bundled SITL")?;
     let n = cfg.vehicles.len();
     let shared = rig.shared_port;
     let specs: Vec<VehicleSpec> = cfg
@@ -108,7 +111,9 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         specs.clone(),
         CoreOptions {
             land: opts.land,
-            tlog_epoch_us: Some(super::driver::unix_us()),
+            epoch_us,
+            tlog: true,
+            signing_key: opts.signing_key.clone(),
         },
     )?;
     let map = port_map(&specs, |_| "memory".into());

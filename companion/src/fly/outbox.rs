@@ -6,6 +6,7 @@ use super::event::Event;
 use super::routing::Routing;
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
+use proto::signing::Signing;
 use proto::wire;
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -14,6 +15,8 @@ use std::time::Duration;
 /// Our MAVLink identity: a GCS-type companion both autopilots accept.
 pub const OUR_SYSTEM_ID: u32 = 255;
 pub const OUR_COMPONENT_ID: u8 = 190;
+/// The link id our signatures carry: one stream per vehicle system id, whatever the socket.
+pub const SIGNING_LINK_ID: u8 = 0;
 
 /// One datagram to send.
 #[derive(Clone, Debug, PartialEq)]
@@ -70,15 +73,23 @@ pub struct Outbox {
     pub tlog: Option<TlogBuffer>,
     /// Flight-clock times of each vehicle's formation set-points.
     pub setpoint_times: Vec<Vec<Duration>>,
+    /// Signs what is sent and checks what is heard, when the flight has a key.
+    pub signing: Option<Signing>,
 }
 
 impl Outbox {
-    pub fn new(routing: Routing, vehicles: usize, tlog: Option<TlogBuffer>) -> Self {
+    pub fn new(
+        routing: Routing,
+        vehicles: usize,
+        tlog: Option<TlogBuffer>,
+        signing: Option<Signing>,
+    ) -> Self {
         Self {
             routing,
             queue: VecDeque::new(),
             tlog,
             setpoint_times: vec![Vec::new(); vehicles],
+            signing,
         }
     }
 
@@ -96,7 +107,10 @@ impl Outbox {
             component_id: OUR_COMPONENT_ID,
             sequence,
         };
-        let bytes = wire::frame(header, msg);
+        let bytes = match &mut self.signing {
+            Some(s) => s.frame(now, header, msg),
+            None => wire::frame(header, msg),
+        };
         if let Some(t) = &mut self.tlog {
             t.record(now, &bytes);
         }

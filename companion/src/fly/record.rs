@@ -148,6 +148,7 @@ impl FlightRecord {
             "dt_ms": dt.as_secs_f64() * 1e3,
             "wire": core.wire_stats(),
             "routing": routing,
+            "signing": core.signing_stats(),
             "unroutable_transmits": routing.unroutable_transmits,
             "tlog_frames": core.tlog_frames(),
             "vehicles": timing,

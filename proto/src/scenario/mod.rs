@@ -99,6 +99,9 @@ pub struct MissionSection {
     /// Reference set-points: how far a vehicle's reference may run ahead of its measured
     /// position (m) before it is held back.
     pub tracking_leash_m: f64,
+    /// MAVLink 2 signing key file (64 hex digits or 32 raw bytes), relative to the scenario
+    /// file: everything sent is signed, and only correctly signed frames are accepted.
+    pub signing_key: Option<PathBuf>,
 }
 
 impl Default for MissionSection {
@@ -122,6 +125,7 @@ impl Default for MissionSection {
             end_timeout_s: 60.0,
             setpoints: Setpoints::Reference,
             tracking_leash_m: 0.3,
+            signing_key: None,
         }
     }
 }
@@ -318,6 +322,15 @@ impl Scenario {
     /// Validates a parsed file.
     pub fn from_file(file: ScenarioFile, path: &Path) -> Result<Self, ScenarioError> {
         validate::validate(file, path)
+    }
+
+    /// The signing key file `mission.signing_key` names, relative to the scenario file.
+    pub fn signing_key_file(&self) -> Option<PathBuf> {
+        let k = self.file.mission.signing_key.as_ref()?;
+        Some(match self.source.parent() {
+            Some(dir) if k.is_relative() => dir.join(k),
+            _ => k.clone(),
+        })
     }
 
     /// Start positions, one per slot: the explicit ones, or the seeded draw.
