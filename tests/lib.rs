@@ -27,6 +27,7 @@ pub fn companion_binary() -> PathBuf {
 
 pub mod autopilots;
 pub mod flights;
+pub mod fuzz;
 pub mod sitl_client;
 
 /// Set (to 1) where every test dependency must be present, as in CI: a test that would skip

@@ -401,3 +401,75 @@ fn bad_flags_are_named_and_exit_2_without_a_panic() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
+
+#[test]
+fn a_bad_signing_key_is_named_with_its_file_and_rule() {
+    let out = tmp("bad-key");
+    let short = out.join("short.key");
+    std::fs::write(&short, "abcd\n").unwrap();
+    let zero = out.join("zero.key");
+    std::fs::write(&zero, "00".repeat(32)).unwrap();
+    for (file, rule) in [
+        ("/nonexistent/fleet.key", "No such file"),
+        (short.to_str().unwrap(), "64 hexadecimal digits"),
+        (zero.to_str().unwrap(), "zero"),
+    ] {
+        let o = companion(&[
+            "fly",
+            &repo("configs/narrow-passage.toml"),
+            "--sitl",
+            "--in-memory",
+            "--out",
+            out.to_str().unwrap(),
+            "--no-plots",
+            "--signing-key",
+            file,
+        ]);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{file}: {err}");
+        assert!(err.contains("--signing-key") && err.contains(file), "{err}");
+        assert!(err.contains(rule), "{file}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    // From the scenario: the field is named, and the file is found beside the scenario.
+    let sc = write_scenario(
+        &out,
+        "keyed",
+        "[mission]\nsigning_key = \"missing.key\"\n",
+        None,
+    );
+    let o = companion(&[
+        "fly",
+        sc.to_str().unwrap(),
+        "--sitl",
+        "--in-memory",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+    ]);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mission.signing_key") && err.contains("missing.key"),
+        "{err}"
+    );
+    std::fs::write(out.join("missing.key"), "5a".repeat(32)).unwrap();
+    let o = companion(&[
+        "fly",
+        sc.to_str().unwrap(),
+        "--sitl",
+        "--in-memory",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    assert!(
+        timing["signing"]["accepted"].as_u64().unwrap() > 1000,
+        "{}",
+        timing["signing"]
+    );
+    assert_eq!(timing["signing"]["unsigned"], 0);
+}

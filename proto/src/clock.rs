@@ -28,6 +28,15 @@ impl SharedClock {
     }
 }
 
+/// Unix time now (us): what the drivers stamp a run's start with (the .tlog, the signing
+/// clock). Logic never calls it; it is handed the result.
+pub fn unix_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::SystemTime::UNIX_EPOCH)
+        .map(|d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX))
+        .unwrap_or(0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -41,13 +50,4 @@ mod tests {
         a.set(Duration::from_millis(10));
         assert_eq!(b.now(), Duration::from_millis(20));
     }
-}
-
-/// Unix time now (us): what the drivers stamp a run's start with (the .tlog, the signing
-/// clock). Logic never calls it; it is handed the result.
-pub fn unix_us() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::SystemTime::UNIX_EPOCH)
-        .map(|d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX))
-        .unwrap_or(0)
 }

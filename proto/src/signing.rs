@@ -47,7 +47,9 @@ pub enum KeyError {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{path}: a signing key file holds 64 hexadecimal digits or 32 raw bytes; found {found}")]
+    #[error(
+        "{path}: a signing key file holds 64 hexadecimal digits or 32 raw bytes; found {found}"
+    )]
     Format { path: PathBuf, found: String },
     #[error("{path}: the all-zero key is refused (autopilots read it as signing disabled)")]
     Zero { path: PathBuf },
@@ -75,8 +77,8 @@ impl Key {
             Some(t) if t.len() == 2 * KEY_LEN && t.bytes().all(|b| b.is_ascii_hexdigit()) => {
                 let mut k = [0u8; KEY_LEN];
                 for (i, byte) in k.iter_mut().enumerate() {
-                    *byte = u8::from_str_radix(&t[2 * i..2 * i + 2], 16)
-                        .expect("checked hex digits");
+                    *byte =
+                        u8::from_str_radix(&t[2 * i..2 * i + 2], 16).expect("checked hex digits");
                 }
                 k
             }
@@ -159,7 +161,8 @@ impl Signer {
         raw.as_mut_slice()[..frame.len()].copy_from_slice(frame);
         *raw.incompatibility_flags_mut() |= IFLAG_SIGNED;
         // The flag byte is part of the checksum: recompute it with the flag set.
-        let crc = mavlink::calculate_crc(&raw.as_slice()[1..10 + len], MavMessage::extra_crc(msgid));
+        let crc =
+            mavlink::calculate_crc(&raw.as_slice()[1..10 + len], MavMessage::extra_crc(msgid));
         raw.as_mut_slice()[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
         self.seal(now, &mut raw);
         Some(raw.raw_bytes().to_vec())
@@ -254,8 +257,7 @@ impl Verifier {
 
     fn judge(&mut self, now: Stamp, frame: &[u8]) -> Verdict {
         self.newest = self.newest.max(now.0);
-        if frame.len() < 12 + SIGNATURE_LEN || frame[0] != 0xFD || frame[2] & IFLAG_SIGNED == 0
-        {
+        if frame.len() < 12 + SIGNATURE_LEN || frame[0] != 0xFD || frame[2] & IFLAG_SIGNED == 0 {
             return Verdict::Unsigned;
         }
         let len = frame[1] as usize;

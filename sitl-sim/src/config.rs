@@ -22,6 +22,9 @@ pub enum TimeMode {
         timeout: Duration,
         pace: Option<f64>,
     },
+    /// Exact lock-step with one in-process client that takes turns with the simulation
+    /// ([`crate::turns`]): deterministic under any fault, no wall-clock wait.
+    Turns,
 }
 
 /// Where the vehicles send before anyone has talked to them.

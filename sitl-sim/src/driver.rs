@@ -5,11 +5,13 @@
 //! - real time, or sped up by K: sim time = K x wall time since start;
 //! - lock-step: sim time jumps from deadline to deadline as fast as the host allows, but
 //!   stops while a controlled vehicle waits for the set-point answering its latest
-//!   telemetry (see `docs/sitl.md`), with a wall-clock timeout.
+//!   telemetry (see `docs/sitl.md`), with a wall-clock timeout;
+//! - turns: exact lock-step with one in-process client ([`crate::turns`]).
 
 pub use crate::config::{PortMap, RemotePlan, SimConfig, SimError, TimeMode, VehiclePorts};
 use crate::faults::FaultSpec;
 use crate::fleet::{Fleet, Route, Summary};
+use crate::turns::{self, Turns};
 use proto::autopilot::system_id;
 use proto::clock::SharedClock;
 use std::net::SocketAddr;
@@ -104,6 +106,7 @@ impl Sim {
         drop(data_tx);
         let (ctrl_tx, ctrl_rx) = mpsc::unbounded_channel();
         let clock = SharedClock::new();
+        let turns = (cfg.time == TimeMode::Turns).then(Turns::new);
         let remotes = ports.vehicles.iter().map(|v| v.remote).collect();
         let driver = Driver {
             fleet,
@@ -114,6 +117,7 @@ impl Sim {
             stop_at: cfg.stop_at,
             unsent: 0,
             clock: clock.clone(),
+            turns: turns.clone(),
         };
         let task = tokio::spawn(async move {
             let s = driver.run(data_rx, ctrl_rx).await;
@@ -127,6 +131,7 @@ impl Sim {
             ctrl: ctrl_tx,
             task,
             clock,
+            turns,
         })
     }
 }
@@ -137,6 +142,7 @@ pub struct SimHandle {
     ctrl: mpsc::UnboundedSender<Ctrl>,
     task: tokio::task::JoinHandle<Summary>,
     clock: SharedClock,
+    turns: Option<Turns>,
 }
 
 impl SimHandle {
@@ -147,6 +153,11 @@ impl SimHandle {
     /// The simulation's clock, for an in-process client whose timeouts must run on sim time.
     pub fn clock(&self) -> SharedClock {
         self.clock.clone()
+    }
+
+    /// With [`TimeMode::Turns`]: the client's end of the turn-taking, which it must use.
+    pub fn turns(&self) -> Option<Turns> {
+        self.turns.clone()
     }
 
     /// Vehicle `i` dies now: all its traffic stops.
@@ -228,6 +239,7 @@ struct Driver {
     unsent: u64,
     /// Sim time for in-process clients (see [`SimHandle::clock`]).
     clock: SharedClock,
+    turns: Option<Turns>,
 }
 
 impl Driver {
@@ -243,7 +255,9 @@ impl Driver {
             .on_datagram(d.route, &d.bytes, |i| peers[i] = Some(d.from));
     }
 
-    fn flush(&mut self) {
+    /// Sends what the fleet has to send; returns how many datagrams left.
+    fn flush(&mut self) -> u64 {
+        let mut sent = 0;
         while let Some((i, bytes)) = self.fleet.poll_transmit() {
             let Some(to) = self.peers[i] else {
                 self.unsent += 1;
@@ -253,11 +267,15 @@ impl Driver {
                 Some(s) => s,
                 None => &self.sockets[i],
             };
-            if let Err(e) = sock.try_send_to(&bytes, to) {
-                self.unsent += 1;
-                tracing::debug!(vehicle = i, error = %e, "send failed");
+            match sock.try_send_to(&bytes, to) {
+                Ok(_) => sent += 1,
+                Err(e) => {
+                    self.unsent += 1;
+                    tracing::debug!(vehicle = i, error = %e, "send failed");
+                }
             }
         }
+        sent
     }
 
     /// Returns false when the run must end.
@@ -295,6 +313,10 @@ impl Driver {
             TimeMode::Lockstep { timeout, pace } => {
                 self.run_lockstep(timeout, pace, &mut data, &mut ctrl).await
             }
+            TimeMode::Turns => self.run_turns(&mut data, &mut ctrl).await,
+        }
+        if let Some(t) = &self.turns {
+            t.close();
         }
         if self.unsent > 0 {
             tracing::debug!(
@@ -439,5 +461,91 @@ impl Driver {
                 tokio::task::yield_now().await;
             }
         }
+    }
+
+    /// Turn-taking with the in-process client (see [`crate::turns`]): on each turn, the
+    /// datagrams the client sent, then the fleet at the same instant (immediate answers),
+    /// else the clock to the earlier of the fleet's next event and the client's deadline.
+    async fn run_turns(
+        &mut self,
+        data: &mut mpsc::Receiver<Datagram>,
+        ctrl: &mut mpsc::UnboundedReceiver<Ctrl>,
+    ) {
+        let Some(mut turns) = self.turns.clone() else {
+            return;
+        };
+        self.advance(Duration::ZERO);
+        // Rounds in a row at one instant with nothing exchanged: a guard against a deadline
+        // that never moves on.
+        let mut idle = 0u32;
+        loop {
+            let h = tokio::select! {
+                biased;
+                c = ctrl.recv() => {
+                    if !self.control(c) {
+                        return;
+                    }
+                    continue;
+                }
+                h = turns.sim_turn() => match h {
+                    Some(h) => h,
+                    None => return,
+                },
+            };
+            if !self.receive_batch(h.sent, data).await {
+                return;
+            }
+            while let Ok(c) = ctrl.try_recv() {
+                if !self.control(Some(c)) {
+                    return;
+                }
+            }
+            let now = self.fleet.now();
+            self.advance(now);
+            let mut sent = self.flush();
+            if sent == 0 {
+                if self.finished() {
+                    return;
+                }
+                let mut next = self.fleet.poll_timeout().min(h.deadline.max(now));
+                if let Some(s) = self.stop_at {
+                    next = next.min(s);
+                }
+                idle = if h.sent == 0 && next <= now {
+                    idle + 1
+                } else {
+                    0
+                };
+                if idle > 3 {
+                    tracing::debug!(t = ?now, "lock-step turns: no progress at one instant");
+                    next = now + Duration::from_millis(1);
+                }
+                self.advance(next);
+                self.fleet.count_lockstep_step();
+                sent = self.flush();
+            }
+            turns.give_client(sent);
+        }
+    }
+
+    /// Ingests the `n` datagrams the client sent in its turn, in a fixed order. Returns
+    /// false when the sockets are gone.
+    async fn receive_batch(&mut self, n: u64, data: &mut mpsc::Receiver<Datagram>) -> bool {
+        let key = |d: &Datagram| match d.route {
+            Route::Shared => 0,
+            Route::Vehicle(i) => i + 1,
+        };
+        let batch = match turns::receive_batch(data, n, key).await {
+            Ok(b) => b,
+            Err(Some(b)) => {
+                self.fleet.lockstep_timeout_missing();
+                b
+            }
+            Err(None) => return false,
+        };
+        for d in batch {
+            self.ingest(d);
+        }
+        true
     }
 }

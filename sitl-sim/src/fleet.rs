@@ -133,6 +133,8 @@ pub struct Fleet {
     monitor: Monitor,
     out: VecDeque<(usize, Vec<u8>)>,
     lockstep_steps: u64,
+    /// Turn-taking lock-step: turns that went on without datagrams the client sent.
+    turn_timeouts: u64,
     unroutable: u64,
 }
 
@@ -180,9 +182,10 @@ impl Fleet {
                     timeouts: 0,
                 },
                 frames_for_others: 0,
-                signing: cfg.signing_key.clone().map(|k| {
-                    Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(cfg.epoch_us))
-                }),
+                signing: cfg
+                    .signing_key
+                    .clone()
+                    .map(|k| Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(cfg.epoch_us))),
             })
             .collect();
         Self {
@@ -194,6 +197,7 @@ impl Fleet {
             monitor: Monitor::new(),
             out: VecDeque::new(),
             lockstep_steps: 0,
+            turn_timeouts: 0,
             unroutable: 0,
         }
     }
@@ -373,7 +377,10 @@ impl Fleet {
             f.extend_from_slice(&crc.to_le_bytes());
             if let Some(s) = &mut m.signing {
                 let stamp = s.epoch.after(now);
-                f = s.signer.sign_frame(stamp, &f).expect("a whole COMMAND_ACK frame");
+                f = s
+                    .signer
+                    .sign_frame(stamp, &f)
+                    .expect("a whole COMMAND_ACK frame");
             }
             m.outbound.push(now, (None, f));
         }
@@ -491,6 +498,11 @@ impl Fleet {
         }
     }
 
+    /// Turn-taking lock-step: a turn went on without every datagram the client sent.
+    pub fn lockstep_timeout_missing(&mut self) {
+        self.turn_timeouts += 1;
+    }
+
     /// Counts one lock-step clock advance.
     pub fn count_lockstep_step(&mut self) {
         self.lockstep_steps += 1;
@@ -523,7 +535,8 @@ impl Fleet {
             min_obstacle_clearance_m: self.monitor.min_clearance(),
             r_a: self.r_a,
             lockstep_steps: self.lockstep_steps,
-            lockstep_timeouts: vehicles.iter().map(|v| v.lockstep_timeouts).sum(),
+            lockstep_timeouts: vehicles.iter().map(|v| v.lockstep_timeouts).sum::<u64>()
+                + self.turn_timeouts,
             unroutable: self.unroutable,
             vehicles,
         }

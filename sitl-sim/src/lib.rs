@@ -6,7 +6,8 @@
 //! - [`faults`]: seeded link faults in sim time, pure.
 //! - [`fleet`]: all vehicles, their links, collision detection and the lock-step gate, pure.
 //! - [`driver`]: the thin tokio layer: UDP sockets, the clock (real, sped up or lock-step).
-//! - [`rig`]: vehicles for a scenario, started in-process for a client program.
+//! - [`rig`]: vehicles for a scenario, started in-process for a client program, which can
+//!   take [`turns`] with the simulation for exact lock-step.
 //!
 //! [`Sim::spawn`] starts everything in-process; see `docs/sitl.md`.
 
@@ -16,6 +17,7 @@ pub mod faults;
 pub mod fleet;
 pub mod monitor;
 pub mod rig;
+pub mod turns;
 mod unknown;
 pub mod vehicle;
 pub mod wire;

@@ -16,6 +16,7 @@
 //!     println!("system {} at {} (origin {:?})", v.system_id, v.address, v.origin);
 //! }
 //! let clock = rig.clock(); // sim time, for the client's own timeouts
+//! let turns = rig.turns(); // lock-step: the client takes turns with the simulation
 //! let summary = rig.stop().await; // collisions and counters
 //! # Ok(()) }
 //! ```
@@ -30,15 +31,12 @@ use proto::{Scenario, Vec2};
 use std::net::SocketAddr;
 use std::time::Duration;
 
-/// Fastest sim speed (x real time) of a lock-stepped rig while no vehicle waits for
-/// set-points (boot, ArduPilot's own takeoff): what a client can follow then.
-pub const LOCKSTEP_PACE: f64 = 100.0;
-
 /// What the simulated vehicles are like.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RigOptions {
     pub flavour: Flavour,
-    /// Deterministic lock-step: the clock waits for the set-point answering each sample.
+    /// Exact lock-step: the client takes turns with the simulation ([`Rig::turns`]), so
+    /// the run is deterministic per seed under any fault.
     pub lockstep: bool,
     /// Sim seconds per wall second when not in lock-step.
     pub speedup: f64,
@@ -100,10 +98,7 @@ impl RigOptions {
             cfg.model = ModelParams::ideal(scenario.params.v_max);
         }
         cfg.time = if self.lockstep {
-            TimeMode::Lockstep {
-                timeout: Duration::from_millis(500),
-                pace: Some(LOCKSTEP_PACE),
-            }
+            TimeMode::Turns
         } else {
             TimeMode::RealTime {
                 speedup: self.speedup,
@@ -174,6 +169,12 @@ impl Rig {
     /// The simulation's clock, for a client whose timeouts must run on sim time.
     pub fn clock(&self) -> SharedClock {
         self.handle.clock()
+    }
+
+    /// With `lockstep`: the client's end of the turn-taking. A lock-stepped rig's clock
+    /// moves only when the client hands it the turn, so the client must use it.
+    pub fn turns(&self) -> Option<crate::turns::Turns> {
+        self.handle.turns()
     }
 
     pub fn handle(&self) -> &SimHandle {

@@ -38,7 +38,12 @@ pub fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16, std::ops::Range<usize>)
             let mut p = [0u8; 33];
             let n = payload.len().min(33);
             p[..n].copy_from_slice(&payload[..n]);
-            out.push((p[30], p[31], u16::from_le_bytes([p[28], p[29]]), i..i + total));
+            out.push((
+                p[30],
+                p[31],
+                u16::from_le_bytes([p[28], p[29]]),
+                i..i + total,
+            ));
         }
         i += total;
     }

@@ -44,6 +44,10 @@ fn bad_input_exits_2_naming_the_flag() {
         ),
         (vec!["--summary", "/nonexistent/dir/s.json"], "--summary"),
         (vec!["--vehicles", "0"], "vehicles"),
+        (
+            vec!["--signing-key", "/nonexistent/fleet.key"],
+            "--signing-key",
+        ),
     ] {
         let mut a = args.clone();
         if !a.contains(&"--summary") {

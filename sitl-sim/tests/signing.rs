@@ -74,7 +74,10 @@ fn only_correctly_signed_frames_are_acted_on() {
     let mut heard = 0u64;
     let mut buf = [0u8; 2048];
     let mut receive = |acks: &mut Vec<MavCmd>, heard: &mut u64, v: &mut Verifier| {
-        while let Ok(n) = sock.recv(&mut buf) {
+        // Streams never pause for long: read for a bounded while, not until silence.
+        let until = Instant::now() + Duration::from_millis(200);
+        while Instant::now() < until {
+            let Ok(n) = sock.recv(&mut buf) else { break };
             let mut st = WireStats::default();
             wire::parse_frames(&buf[..n], &mut st, |f| {
                 if let Frame::Message(_, m, raw) = f {
@@ -109,7 +112,10 @@ fn only_correctly_signed_frames_are_acted_on() {
     // The key holder asks too, until answered: its answer comes after the forgers' frames.
     let start = Instant::now();
     while !acks.contains(&MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) {
-        assert!(start.elapsed() < Duration::from_secs(120), "no signed answer");
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no signed answer: {acks:?}"
+        );
         let f = ours.frame(now(), GCS, &request(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL));
         sock.send_to(&f, &to).unwrap();
         receive(&mut acks, &mut heard, &mut verifier);
@@ -120,7 +126,8 @@ fn only_correctly_signed_frames_are_acted_on() {
         .unwrap();
     assert!(sim.wait().unwrap().success());
     assert!(
-        !acks.contains(&MavCmd::MAV_CMD_DO_SET_HOME) && !acks.contains(&MavCmd::MAV_CMD_DO_SET_SERVO),
+        !acks.contains(&MavCmd::MAV_CMD_DO_SET_HOME)
+            && !acks.contains(&MavCmd::MAV_CMD_DO_SET_SERVO),
         "a forger was answered: {acks:?}"
     );
     let s: serde_json::Value =

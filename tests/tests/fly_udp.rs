@@ -53,3 +53,54 @@ fn vehicles_behind_one_port_are_told_apart_by_system_id() {
         r.port_map
     );
 }
+
+/// Two lock-stepped flights over UDP with the same seed write the same trajectory, byte for
+/// byte: the client takes turns with the simulation, so no input depends on the scheduler.
+fn twice(name: &str, o: SitlOptions) -> (companion::fly::FlyReport, String) {
+    let sc = narrow_passage();
+    let (a, out_a) = udp_flight(&format!("{name}-a"), sc.clone(), o.clone());
+    let (b, out_b) = udp_flight(&format!("{name}-b"), sc, o);
+    let read = |d: &std::path::Path| std::fs::read_to_string(d.join("trajectory.csv")).unwrap();
+    let (ta, tb) = (read(&out_a), read(&out_b));
+    assert!(ta == tb, "{name}: the two runs differ");
+    assert_eq!(a.summary.steps, b.summary.steps);
+    (a, ta)
+}
+
+#[test]
+fn lockstep_over_udp_is_deterministic_without_and_with_faults() {
+    let r_a = narrow_passage().params.r_a;
+    let clean = SitlOptions {
+        lockstep: true,
+        ..SitlOptions::new(Flavour::Px4)
+    };
+    let (r, clean_track) = twice("udp-det-clean", clean.clone());
+    assert_safe(&r, r_a);
+    assert!(clean_track.lines().count() > 1000, "a whole flight");
+    let mut faulty = clean;
+    faulty.faults.loss = 0.05;
+    faulty.faults.jitter = std::time::Duration::from_millis(20);
+    faulty.faults.duplicate = 0.02;
+    faulty.faults.reorder = 0.02;
+    let (r, faulty_track) = twice("udp-det-faults", faulty);
+    assert_safe(&r, r_a);
+    assert!(faulty_track != clean_track, "the faults changed the flight");
+    let sitl = r.sitl.as_ref().unwrap();
+    assert_eq!(sitl.lockstep_timeouts, 0, "no wait timed on the wall");
+}
+
+#[test]
+fn a_death_in_a_lockstepped_flight_costs_no_wall_clock_wait() {
+    let mut o = SitlOptions::new(Flavour::ArduPilot);
+    o.lockstep = true;
+    o.kill = vec![(1, std::time::Duration::from_secs(20))];
+    let (r, _) = twice("udp-det-kill", o);
+    assert_eq!(r.outcome, companion::fly::Outcome::Reached, "{r:?}");
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, companion::fly::Event::Left { .. })),
+        "the killed vehicle left the formation"
+    );
+    assert_eq!(r.sitl.as_ref().unwrap().lockstep_timeouts, 0);
+}

@@ -130,7 +130,12 @@ fn forgers_without_the_key_and_replayers_change_nothing_and_are_counted() {
     }
     let replay_at = Duration::from_secs(22);
     for (k, f) in captured.iter().enumerate() {
-        inject.push((replay_at + Duration::from_millis(k as u64), own, 2, f.clone()));
+        inject.push((
+            replay_at + Duration::from_millis(k as u64),
+            own,
+            2,
+            f.clone(),
+        ));
     }
     let (r, out) = memory_flight_with(
         "signed-forged",

@@ -210,6 +210,11 @@ async fn bind(ep: Endpoint) -> Result<UdpSocket> {
     })
 }
 
+fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
+    eprintln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
+    core.interrupt(now);
+}
+
 /// Flies the scenario; returns when the core has finished.
 pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     #[cfg(feature = "sitl")]
@@ -299,6 +304,13 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     let mut interrupted = false;
     let mut next_progress = Instant::now();
     let mut trigger: Option<Instant> = None;
+    // A lock-stepped bundled SITL takes turns with us: we speak first, then each side acts
+    // on its turn on what the other sent (sitl_sim::turns).
+    #[cfg(feature = "sitl")]
+    let mut turns = rig.as_ref().and_then(|r| r.turns());
+    #[cfg(feature = "sitl")]
+    let mut my_turn = true;
+    let mut sent_in_turn = 0u64;
     loop {
         // Everything the core has to say, then when it next needs us.
         let deadline = loop {
@@ -311,8 +323,9 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
                         }
                         r => r.map(|_| ()),
                     };
-                    if let Err(e) = sent {
-                        tracing::debug!(error = %e, to = %t.to, "send failed");
+                    match sent {
+                        Ok(()) => sent_in_turn += 1,
+                        Err(e) => tracing::debug!(error = %e, to = %t.to, "send failed"),
                     }
                     if let (true, Some(at)) = (t.setpoint, trigger) {
                         rec.latency(t.vehicle, at.elapsed().as_secs_f64() * 1e6);
@@ -345,6 +358,33 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             core.handle_timeout(clock.now());
             continue;
         }
+        #[cfg(feature = "sitl")]
+        if let Some(t) = turns.as_mut() {
+            if my_turn {
+                t.give_sim(std::mem::take(&mut sent_in_turn), deadline);
+                my_turn = false;
+            }
+            tokio::select! {
+                n = t.client_turn() => {
+                    let Some(n) = n else { bail!("the bundled SITL stopped before the flight ended") };
+                    my_turn = true;
+                    let batch = match sitl_sim::turns::receive_batch(&mut rx, n, |d| d.link).await {
+                        Ok(b) | Err(Some(b)) => b,
+                        Err(None) => bail!("every socket closed"),
+                    };
+                    for d in batch {
+                        core.handle_datagram(clock.now(), d.link, d.from, &d.bytes);
+                        trigger = Some(d.at);
+                    }
+                }
+                r = &mut ctrl_c, if !interrupted => {
+                    r.context("cannot listen for Ctrl-C")?;
+                    interrupted = true;
+                    on_ctrl_c(&mut core, clock.now());
+                }
+            }
+            continue;
+        }
         tokio::select! {
             d = rx.recv() => {
                 let Some(d) = d else { bail!("every socket closed") };
@@ -357,8 +397,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             r = &mut ctrl_c, if !interrupted => {
                 r.context("cannot listen for Ctrl-C")?;
                 interrupted = true;
-                eprintln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
-                core.interrupt(clock.now());
+                on_ctrl_c(&mut core, clock.now());
             }
         }
     }

@@ -96,9 +96,8 @@ impl FlightCore {
                 routing,
                 n,
                 opts.tlog.then(|| TlogBuffer::new(opts.epoch_us)),
-                opts.signing_key.map(|k| {
-                    Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(opts.epoch_us))
-                }),
+                opts.signing_key
+                    .map(|k| Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(opts.epoch_us))),
             ),
             vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
             formation: Formation::new(scenario, n),

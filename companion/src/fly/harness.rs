@@ -90,8 +90,8 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
     let wall = Instant::now();
     // One virtual clock for both sides: the fleet's signing time is the companion's.
     let epoch_us = proto::clock::unix_us();
-    let cfg = sitl_sim::rig::fleet_config(sc, opts.seed, rig, epoch_us)
-        .context("the bundled SITL")?;
+    let cfg =
+        sitl_sim::rig::fleet_config(sc, opts.seed, rig, epoch_us).context("the bundled SITL")?;
     let n = cfg.vehicles.len();
     let shared = rig.shared_port;
     let specs: Vec<VehicleSpec> = cfg

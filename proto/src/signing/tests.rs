@@ -80,10 +80,7 @@ fn timestamps_of_a_stream_never_repeat_nor_go_back() {
 #[test]
 fn wrong_keys_flipped_signatures_unsigned_and_stale_streams_are_refused() {
     let f = Signer::new(key(3), 0).frame(NOW, H, &hb());
-    assert_eq!(
-        Verifier::new(key(4)).check(NOW, &f),
-        Verdict::BadSignature
-    );
+    assert_eq!(Verifier::new(key(4)).check(NOW, &f), Verdict::BadSignature);
     let mut flipped = f.clone();
     *flipped.last_mut().unwrap() ^= 1;
     assert_eq!(
@@ -115,14 +112,7 @@ fn streams_are_told_apart_by_link_system_and_component() {
     let mut v = Verifier::new(key(3));
     let a = Signer::new(key(3), 0).frame(NOW, H, &hb());
     let b = Signer::new(key(3), 1).frame(NOW, H, &hb());
-    let c = Signer::new(key(3), 0).frame(
-        NOW,
-        MavHeader {
-            system_id: 8,
-            ..H
-        },
-        &hb(),
-    );
+    let c = Signer::new(key(3), 0).frame(NOW, MavHeader { system_id: 8, ..H }, &hb());
     for f in [&a, &b, &c] {
         assert_eq!(v.check(NOW, f), Verdict::Accepted);
     }
@@ -135,8 +125,15 @@ fn a_hand_built_frame_signs_as_a_generated_one() {
     let by_hand = Signer::new(key(5), 1).sign_frame(NOW, &unsigned).unwrap();
     let generated = Signer::new(key(5), 1).frame(NOW, H, &hb());
     assert_eq!(by_hand, generated);
-    assert!(Signer::new(key(5), 1).sign_frame(NOW, &by_hand).is_none(), "signed already");
-    assert!(Signer::new(key(5), 1).sign_frame(NOW, &unsigned[..5]).is_none());
+    assert!(
+        Signer::new(key(5), 1).sign_frame(NOW, &by_hand).is_none(),
+        "signed already"
+    );
+    assert!(
+        Signer::new(key(5), 1)
+            .sign_frame(NOW, &unsigned[..5])
+            .is_none()
+    );
 }
 
 #[test]
@@ -159,7 +156,11 @@ fn the_crate_and_we_agree_on_signatures() {
     raw.serialize_message_for_signing(H, &hb());
     signer.sign_message(&mut raw);
     let mut v = Verifier::new(key(9));
-    assert_eq!(v.check(now, raw.raw_bytes()), Verdict::Accepted, "we accept the crate's");
+    assert_eq!(
+        v.check(now, raw.raw_bytes()),
+        Verdict::Accepted,
+        "we accept the crate's"
+    );
 }
 
 #[test]
@@ -182,7 +183,10 @@ fn key_files_are_hex_or_raw_and_never_zero() {
     let e = Key::load(Path::new("/nonexistent/fleet.key"))
         .unwrap_err()
         .to_string();
-    assert!(e.starts_with("/nonexistent/fleet.key: cannot read the signing key"), "{e}");
+    assert!(
+        e.starts_with("/nonexistent/fleet.key: cannot read the signing key"),
+        "{e}"
+    );
     assert_eq!(format!("{:?}", key(7)), "Key(..)", "no secret in logs");
 }
 
