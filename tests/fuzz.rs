@@ -100,7 +100,6 @@ impl Fuzzer {
             2 => MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
                 result: MavResult::MAV_RESULT_DENIED,
-                ..Default::default()
             }),
             _ => MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
                 time_boot_ms: self.rng.random(),
@@ -237,7 +236,7 @@ pub fn rss_bytes() -> Option<u64> {
 /// forger elsewhere (anything, CRC-valid wild frames for every system id included).
 pub fn hostile(fz: &mut Fuzzer, k: usize, base: u16) -> (SocketAddr, usize, Vec<u8>) {
     let v = k % 5;
-    if k % 3 == 0 {
+    if k.is_multiple_of(3) {
         let own = SocketAddr::from(([127, 0, 0, 1], base + 1 + v as u16));
         (own, v, fz.datagram(&CORRUPT))
     } else {

@@ -310,7 +310,9 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     let mut turns = rig.as_ref().and_then(|r| r.turns());
     #[cfg(feature = "sitl")]
     let mut my_turn = true;
-    let mut sent_in_turn = 0u64;
+    let mut datagrams_sent = 0u64;
+    #[cfg(feature = "sitl")]
+    let mut sent_at_handover = 0u64;
     loop {
         // Everything the core has to say, then when it next needs us.
         let deadline = loop {
@@ -324,7 +326,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
                         r => r.map(|_| ()),
                     };
                     match sent {
-                        Ok(()) => sent_in_turn += 1,
+                        Ok(()) => datagrams_sent += 1,
                         Err(e) => tracing::debug!(error = %e, to = %t.to, "send failed"),
                     }
                     if let (true, Some(at)) = (t.setpoint, trigger) {
@@ -361,7 +363,8 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         #[cfg(feature = "sitl")]
         if let Some(t) = turns.as_mut() {
             if my_turn {
-                t.give_sim(std::mem::take(&mut sent_in_turn), deadline);
+                t.give_sim(datagrams_sent - sent_at_handover, deadline);
+                sent_at_handover = datagrams_sent;
                 my_turn = false;
             }
             tokio::select! {
@@ -404,6 +407,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     for r in readers {
         r.abort();
     }
+    tracing::debug!(datagrams = datagrams_sent, "sent");
     let (outcome, summary, events) = rec.finish(
         &mut core,
         sc,
