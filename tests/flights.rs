@@ -56,11 +56,7 @@ pub fn tapped<'a>(tap: impl FnMut(Duration, Direction, usize, &[u8]) -> bool + '
 pub fn udp_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
     let land = sitl.lockstep;
     let (o, out) = options(name, sc, sitl, land);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = companion::fly::runtime(&o).unwrap();
     (rt.block_on(fly(o)).unwrap(), out)
 }
 

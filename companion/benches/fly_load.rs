@@ -130,31 +130,43 @@ fn load_100(root: &Path, seconds: f64) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The lock-stepped narrow passage, 5 runs each without faults and with 5 % loss and 20 ms
+/// jitter on every link: wall time, and sim time over wall time (x real time).
 fn lockstep_narrow_passage(root: &Path) {
     let sc = Scenario::load(&root.join("configs/narrow-passage.toml")).unwrap();
-    let mut walls = Vec::new();
-    for k in 0..5 {
-        let out = std::env::temp_dir().join(format!("fly-lockstep-{}-{k}", std::process::id()));
-        let mut o = SitlOptions::new(Flavour::Px4);
-        o.lockstep = true;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-            .unwrap();
-        let t0 = Instant::now();
-        let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
-        fo.sitl = Some(o);
-        let r = rt.block_on(fly(fo)).unwrap();
-        walls.push(t0.elapsed().as_secs_f64());
-        assert!(r.summary.reached_goal);
-        let _ = std::fs::remove_dir_all(&out);
+    let mut medians = Vec::new();
+    for (name, loss, jitter_ms) in [("no faults", 0.0, 0), ("loss 0.05, jitter 20 ms", 0.05, 20)] {
+        let (mut walls, mut speed) = (Vec::new(), Vec::new());
+        for k in 0..5 {
+            let out = std::env::temp_dir().join(format!("fly-lockstep-{}-{k}", std::process::id()));
+            let mut o = SitlOptions::new(Flavour::Px4);
+            o.lockstep = true;
+            o.faults.loss = loss;
+            o.faults.jitter = Duration::from_millis(jitter_ms);
+            let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
+            fo.sitl = Some(o);
+            let rt = companion::fly::runtime(&fo).unwrap();
+            let t0 = Instant::now();
+            let r = rt.block_on(fly(fo)).unwrap();
+            let wall = t0.elapsed().as_secs_f64();
+            let sim = r.sitl.as_ref().map_or(f64::NAN, |s| s.sim_time_s);
+            walls.push(wall);
+            speed.push(sim / wall);
+            assert!(r.summary.reached_goal);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let m = percentile(walls.clone(), 0.5);
+        medians.push(m);
+        println!(
+            "fly_load/lockstep_narrow_passage_5_px4 ({name}): median {m:.3} s wall (min {:.3}, max {:.3}), {:.0}x real time over the whole flight (start-up, 1.6k formation steps, outputs)",
+            percentile(walls.clone(), 0.0),
+            percentile(walls, 1.0),
+            percentile(speed, 0.5)
+        );
     }
     println!(
-        "fly_load/lockstep_narrow_passage_5_px4: median {:.3} s wall, min {:.3} s, max {:.3} s over 5 runs (start-up, 1.6k formation steps, outputs)",
-        percentile(walls.clone(), 0.5),
-        percentile(walls.clone(), 0.0),
-        percentile(walls, 1.0)
+        "fly_load/lockstep_narrow_passage_5_px4: with faults / without = {:.2}",
+        medians[1] / medians[0]
     );
 }
 

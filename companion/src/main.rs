@@ -324,23 +324,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
         !a.sitl,
         "--sitl: this build has no bundled SITL (it was built without the `sitl` feature)"
     );
-    // Lock-stepped, the bundled SITL and the companion take turns: one thread serves both
-    // without a cross-thread wake-up per turn.
-    #[cfg(feature = "sitl")]
-    let one_thread = opts.sitl.as_ref().is_some_and(|s| s.lockstep);
-    #[cfg(not(feature = "sitl"))]
-    let one_thread = false;
-    let rt = if one_thread {
-        tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()
-    } else {
-        tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
-            .enable_all()
-            .build()
-    }
-    .context("cannot start the async runtime")?;
+    let rt = companion::fly::driver::runtime(&opts).context("cannot start the async runtime")?;
     let r = rt.block_on(companion::fly::fly(opts))?;
     #[cfg(feature = "sitl")]
     if let Some(s) = &r.sitl {

@@ -153,6 +153,7 @@ fn forgers_without_the_key_and_replayers_change_nothing_and_are_counted() {
         "the forged and replayed frames moved nothing"
     );
     let s = &timing(&out)["signing"];
+    eprintln!("after the forgers: companion signing counters {s}");
     assert_eq!(s["unsigned"], 100, "{s}");
     assert_eq!(s["bad_signature"], 100, "{s}");
     let frames: usize = captured

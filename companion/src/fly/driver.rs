@@ -210,6 +210,29 @@ async fn bind(ep: Endpoint) -> Result<UdpSocket> {
     })
 }
 
+/// The runtime a flight runs on. Lock-stepped with the bundled SITL, the two take turns, so a
+/// second thread would only add a cross-thread wake-up per turn (the narrow passage: 0.17-0.21 s
+/// on one thread, 0.46-0.55 s on two); otherwise two workers.
+pub fn runtime(opts: &FlyOptions) -> std::io::Result<tokio::runtime::Runtime> {
+    #[cfg(feature = "sitl")]
+    let one_thread = opts.sitl.as_ref().is_some_and(|s| s.lockstep);
+    #[cfg(not(feature = "sitl"))]
+    let one_thread = {
+        let _ = opts;
+        false
+    };
+    if one_thread {
+        tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+    } else {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()
+    }
+}
+
 fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
     eprintln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
     core.interrupt(now);

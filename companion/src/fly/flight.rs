@@ -492,45 +492,6 @@ impl FlightCore {
         }
     }
 
-    fn connect_deadline(&mut self) {
-        if self.phase != Phase::Startup {
-            return;
-        }
-        let missing: Vec<String> = self
-            .vehicles
-            .iter()
-            .filter(|v| v.state.connecting())
-            .map(|v| {
-                let what = if v.link.last_heartbeat.is_none() {
-                    "no heartbeat"
-                } else {
-                    "no position"
-                };
-                format!("system {} at {} ({what})", v.sys(), v.spec.endpoint)
-            })
-            .collect();
-        if !missing.is_empty() {
-            let refused = self
-                .signing_stats()
-                .filter(|s| s.rejected() > 0)
-                .map(|s| {
-                    format!(
-                        "; {} frames refused by signature ({} unsigned, {} badly signed, {} replayed, {} stale): do both ends hold the same key?",
-                        s.rejected(),
-                        s.unsigned,
-                        s.bad_signature,
-                        s.replayed,
-                        s.stale
-                    )
-                })
-                .unwrap_or_default();
-            self.fail(format!(
-                "timed out waiting for {}{refused}",
-                missing.join(", ")
-            ));
-        }
-    }
-
     /// Whether vehicles land at the end of this flight.
     fn landing(&self) -> bool {
         self.lim.land

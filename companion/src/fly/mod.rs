@@ -22,7 +22,7 @@ mod vehicle;
 
 #[cfg(feature = "sitl")]
 pub use driver::SitlOptions;
-pub use driver::{FlyOptions, FlyReport, fly};
+pub use driver::{FlyOptions, FlyReport, fly, runtime};
 pub use event::{Event, Outcome};
 pub use flight::{CoreOptions, FlightCore, Phase};
 pub use spec::VehicleSpec;

@@ -6,6 +6,7 @@ mod arm;
 pub mod px4;
 
 use super::event::Event;
+use super::flight::{FlightCore, Phase};
 use super::spec::Limits;
 use super::vehicle::{Connect, Cx, Fail, State, Timer, Vehicle};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
@@ -124,4 +125,47 @@ fn climb_timeout(v: &Vehicle, cx: &Cx) -> Fail {
         cx.lim.altitude,
         cx.lim.climb.as_secs_f64()
     )
+}
+
+impl FlightCore {
+    /// The connect deadline: every vehicle still connecting is named, with what it lacks
+    /// (and, with signing, how many frames were refused).
+    pub(in crate::fly) fn connect_deadline(&mut self) {
+        if self.phase != Phase::Startup {
+            return;
+        }
+        let missing: Vec<String> = self
+            .vehicles
+            .iter()
+            .filter(|v| v.state.connecting())
+            .map(|v| {
+                let what = if v.link.last_heartbeat.is_none() {
+                    "no heartbeat"
+                } else {
+                    "no position"
+                };
+                format!("system {} at {} ({what})", v.sys(), v.spec.endpoint)
+            })
+            .collect();
+        if !missing.is_empty() {
+            let refused = self
+                .signing_stats()
+                .filter(|s| s.rejected() > 0)
+                .map(|s| {
+                    format!(
+                        "; {} frames refused by signature ({} unsigned, {} badly signed, {} replayed, {} stale): do both ends hold the same key?",
+                        s.rejected(),
+                        s.unsigned,
+                        s.bad_signature,
+                        s.replayed,
+                        s.stale
+                    )
+                })
+                .unwrap_or_default();
+            self.fail(format!(
+                "timed out waiting for {}{refused}",
+                missing.join(", ")
+            ));
+        }
+    }
 }
