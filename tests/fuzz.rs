@@ -262,6 +262,7 @@ pub fn flight_core() -> FlightCore {
         epoch_us: 0,
         tlog: false,
         signing_key: None,
+        quiet_streams: false,
     };
     FlightCore::new(&sc, specs, opts).unwrap()
 }

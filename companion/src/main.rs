@@ -115,6 +115,11 @@ struct FlyArgs {
     /// `mission.signing_key`; with --sitl the bundled SITL holds the same key.
     #[arg(long, value_name = "FILE")]
     signing_key: Option<PathBuf>,
+    /// Turn off, at connect, the streams the companion never reads (ATTITUDE,
+    /// GLOBAL_POSITION_INT, SYS_STATUS, HOME_POSITION). Default: true with --sitl, false for
+    /// real vehicles, whose link a ground station may share.
+    #[arg(long, value_name = "BOOL")]
+    quiet_streams: Option<bool>,
     /// Treat every vehicle as this autopilot instead of detecting it from HEARTBEAT.
     #[arg(long)]
     flavour: Option<proto::autopilot::Flavour>,
@@ -310,6 +315,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
     let mut opts = companion::fly::FlyOptions::new(sc, seed, a.out.clone());
     opts.land = a.land;
     opts.flavour = a.flavour;
+    opts.quiet_streams = a.quiet_streams;
     opts.signing_key = signing_key(&a, &opts.scenario)?;
     #[cfg(feature = "sitl")]
     {

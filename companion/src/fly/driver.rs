@@ -40,6 +40,9 @@ pub struct FlyOptions {
     pub in_memory: bool,
     /// MAVLink 2 signing of every link (the bundled SITL needs its own copy in `sitl`).
     pub signing_key: Option<proto::signing::Key>,
+    /// Turn off the streams the companion never reads; `None`: on with the bundled SITL, off
+    /// for real vehicles (whose link a ground station may share).
+    pub quiet_streams: Option<bool>,
 }
 
 impl FlyOptions {
@@ -56,7 +59,17 @@ impl FlyOptions {
             #[cfg(feature = "sitl")]
             in_memory: false,
             signing_key: None,
+            quiet_streams: None,
         }
+    }
+
+    /// Whether the streams the companion never reads are turned off.
+    pub fn quiet_streams(&self) -> bool {
+        #[cfg(feature = "sitl")]
+        let sitl = self.sitl.is_some();
+        #[cfg(not(feature = "sitl"))]
+        let sitl = false;
+        self.quiet_streams.unwrap_or(sitl)
     }
 }
 
@@ -297,6 +310,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             epoch_us: epoch,
             tlog: true,
             signing_key: opts.signing_key.clone(),
+            quiet_streams: opts.quiet_streams(),
         },
     )
     .with_context(|| format!("{}: field `vehicles`", sc.source.display()))?;

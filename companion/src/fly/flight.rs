@@ -59,6 +59,10 @@ pub struct CoreOptions {
     pub tlog: bool,
     /// MAVLink 2 signing: sign everything sent, and accept only correctly signed frames.
     pub signing_key: Option<Key>,
+    /// Turn off the streams the companion never reads on each vehicle's link at connect
+    /// (`spec::QUIET_STREAMS`): right for a link of our own, not for one a ground station
+    /// shares.
+    pub quiet_streams: bool,
 }
 
 pub struct FlightCore {
@@ -82,7 +86,8 @@ impl FlightCore {
         vehicles: Vec<VehicleSpec>,
         opts: CoreOptions,
     ) -> Result<Self, DuplicateSystem> {
-        let lim = Limits::new(&scenario.file.mission, scenario.run.dt, opts.land);
+        let mut lim = Limits::new(&scenario.file.mission, scenario.run.dt, opts.land);
+        lim.quiet_streams = opts.quiet_streams;
         let routing = Routing::new(
             vehicles.iter().map(|v| (v.system_id, v.endpoint)),
             lim.hb_timeout,

@@ -114,6 +114,7 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
             epoch_us,
             tlog: true,
             signing_key: opts.signing_key.clone(),
+            quiet_streams: opts.quiet_streams(),
         },
     )?;
     let map = port_map(&specs, |_| "memory".into());

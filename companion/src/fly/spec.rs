@@ -29,6 +29,13 @@ pub const HEARTBEAT_PERIOD: Duration = Duration::from_secs(1);
 /// Wait between two arming attempts the autopilot refused for now.
 pub const ARM_RETRY: Duration = Duration::from_secs(1);
 
+/// Streams the companion never reads: PX4 sends ATTITUDE at 100 Hz and GLOBAL_POSITION_INT at
+/// 50 Hz on its onboard link unasked, three quarters of all frames, each costing a receive, a
+/// CRC and a tlog record (and in lock-step a turn of its own when a link fault delays it).
+/// SYS_STATUS and HOME_POSITION are not read either. Heartbeats, LOCAL_POSITION_NED,
+/// EXTENDED_SYS_STATE (landed state), COMMAND_ACK and STATUSTEXT stay.
+pub const QUIET_STREAMS: [u32; 4] = [30, 33, 1, 242];
+
 /// The mission section, in durations.
 #[derive(Clone, Debug)]
 pub struct Limits {
@@ -48,6 +55,8 @@ pub struct Limits {
     pub end: Duration,
     pub on_lost: OnVehicleLost,
     pub land: bool,
+    /// Turn off, at connect, the streams the companion never reads ([`QUIET_STREAMS`]).
+    pub quiet_streams: bool,
 }
 
 impl Limits {
@@ -70,6 +79,7 @@ impl Limits {
             end: s(m.end_timeout_s),
             on_lost: m.on_vehicle_lost,
             land,
+            quiet_streams: false,
         }
     }
 }

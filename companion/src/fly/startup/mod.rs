@@ -7,7 +7,7 @@ pub mod px4;
 
 use super::event::Event;
 use super::flight::{FlightCore, Phase};
-use super::spec::Limits;
+use super::spec::{Limits, QUIET_STREAMS};
 use super::vehicle::{Connect, Cx, Fail, State, Timer, Vehicle};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavResult};
 use proto::autopilot::Flavour;
@@ -27,6 +27,21 @@ pub fn on_heartbeat(v: &mut Vehicle, cx: &mut Cx) {
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
             [LOCAL_POSITION_NED_ID, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
         );
+    }
+}
+
+/// The streams we never read, off: each request sent once, its answer not awaited (a lost one
+/// only leaves a stream on). Sent while no SET_MESSAGE_INTERVAL of ours is in flight, so no
+/// answer can be taken for another's.
+fn quiet(v: &mut Vehicle, cx: &mut Cx) {
+    for id in QUIET_STREAMS {
+        let msg = proto::link::command_long(
+            v.sys(),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [id as f32, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0,
+        );
+        cx.out.send(cx.now, cx.i, &msg, false);
     }
 }
 
@@ -81,6 +96,9 @@ pub fn on_command_done(
                 ));
             }
             v.state = State::Connect(Connect::Position);
+            if cx.lim.quiet_streams {
+                quiet(v, cx);
+            }
             if v.link.telemetry.is_some() {
                 begin(v, cx)?;
             }
