@@ -27,8 +27,8 @@ fn percentile(mut xs: Vec<f64>, q: f64) -> f64 {
     xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1]
 }
 
-fn load_100(root: &Path, seconds: f64) {
-    let n = 100;
+/// `n` vehicles in open space heading for a far goal, for `seconds` of formation flight.
+fn open_field(root: &Path, n: usize, seconds: f64) -> proto::scenario::ScenarioFile {
     let mut file = Scenario::load(&root.join("configs/narrow-passage.toml"))
         .unwrap()
         .file;
@@ -36,9 +36,48 @@ fn load_100(root: &Path, seconds: f64) {
     file.world.narrow_passage = None;
     file.world.bounds = None;
     file.start.center = [0.0, 0.0];
-    file.start.spread = 4.0;
+    file.start.spread = (0.5 * (n as f64).sqrt()).ceil().max(4.0);
     file.goal.position = [10_000.0, 0.0];
     file.run.max_steps = (seconds / file.run.dt) as u64;
+    file
+}
+
+/// Lock-stepped flights of `n` vehicles behind one port (20 s of formation flight): x real
+/// time, and the ratio to the socket floor of n datagrams each way per control period.
+fn lockstep_scale(root: &Path) {
+    for n in [100, 250] {
+        let sc = Scenario::from_file(open_field(root, n, 20.0), Path::new("open.toml")).unwrap();
+        let (mut walls, mut speed) = (Vec::new(), Vec::new());
+        for k in 0..3 {
+            let out = std::env::temp_dir().join(format!("fly-scale-{}-{k}", std::process::id()));
+            let mut o = SitlOptions::new(Flavour::Px4);
+            o.lockstep = true;
+            o.shared_port = true;
+            let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
+            fo.sitl = Some(o);
+            let rt = companion::fly::runtime(&fo).unwrap();
+            let t0 = Instant::now();
+            let r = rt.block_on(fly(fo)).unwrap();
+            let wall = t0.elapsed().as_secs_f64();
+            walls.push(wall);
+            speed.push(r.sitl.as_ref().map_or(f64::NAN, |s| s.sim_time_s) / wall);
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let m = percentile(walls, 0.5);
+        let x = percentile(speed, 0.5);
+        let rounds = (x * m / sc.run.dt) as usize;
+        let floor = socket_floor(n, rounds);
+        println!(
+            "fly_load/lockstep_{n}_px4_shared_port: median {m:.2} s wall over 3 runs, {x:.1}x real time; socket floor for {rounds} periods of {n} + {n} datagrams {floor:.2} s: {:.2}x the floor",
+            m / floor
+        );
+    }
+}
+
+fn load_100(root: &Path, seconds: f64) {
+    let n = 100;
+    let mut file = open_field(root, n, seconds);
+    file.start.spread = 4.0;
     let sc0 = Scenario::from_file(file.clone(), Path::new("load-100.toml")).unwrap();
     let origins = sc0.start_positions(1).unwrap();
 
@@ -130,8 +169,36 @@ fn load_100(root: &Path, seconds: f64) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// The socket floor of a lock-stepped flight: `rounds` control periods in each of which
+/// `vehicles` telemetry datagrams go one way and as many set-points come back, on one thread
+/// over loopback, with nothing computed. That is what a step really needs.
+fn socket_floor(vehicles: usize, rounds: usize) -> f64 {
+    let a = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let b = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (aa, ba) = (a.local_addr().unwrap(), b.local_addr().unwrap());
+    let frame = [0u8; 60];
+    let mut buf = [0u8; 2048];
+    let t0 = Instant::now();
+    for _ in 0..rounds {
+        for _ in 0..vehicles {
+            a.send_to(&frame, ba).unwrap();
+        }
+        for _ in 0..vehicles {
+            b.recv_from(&mut buf).unwrap();
+        }
+        for _ in 0..vehicles {
+            b.send_to(&frame, aa).unwrap();
+        }
+        for _ in 0..vehicles {
+            a.recv_from(&mut buf).unwrap();
+        }
+    }
+    t0.elapsed().as_secs_f64()
+}
+
 /// The lock-stepped narrow passage, 5 runs each without faults and with 5 % loss and 20 ms
-/// jitter on every link: wall time, and sim time over wall time (x real time).
+/// jitter on every link: wall time, sim time over wall time (x real time), and the ratio to
+/// the socket floor of the same number of control periods.
 fn lockstep_narrow_passage(root: &Path) {
     let sc = Scenario::load(&root.join("configs/narrow-passage.toml")).unwrap();
     let mut medians = Vec::new();
@@ -157,11 +224,14 @@ fn lockstep_narrow_passage(root: &Path) {
         }
         let m = percentile(walls.clone(), 0.5);
         medians.push(m);
+        let x = percentile(speed, 0.5);
+        let rounds = (x * m / sc.run.dt) as usize;
+        let floor = percentile((0..5).map(|_| socket_floor(5, rounds)).collect(), 0.5);
         println!(
-            "fly_load/lockstep_narrow_passage_5_px4 ({name}): median {m:.3} s wall (min {:.3}, max {:.3}), {:.0}x real time over the whole flight (start-up, 1.6k formation steps, outputs)",
+            "fly_load/lockstep_narrow_passage_5_px4 ({name}): median {m:.3} s wall (min {:.3}, max {:.3}), {x:.0}x real time over the whole flight (start-up, 1.6k formation steps, outputs); socket floor for {rounds} periods of 5 + 5 datagrams {floor:.3} s: {:.1}x the floor",
             percentile(walls.clone(), 0.0),
             percentile(walls, 1.0),
-            percentile(speed, 0.5)
+            m / floor
         );
     }
     println!(
@@ -181,5 +251,6 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(20.0);
     lockstep_narrow_passage(&root);
+    lockstep_scale(&root);
     load_100(&root, seconds);
 }

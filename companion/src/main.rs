@@ -335,6 +335,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
     #[cfg(feature = "sitl")]
     if let Some(s) = &r.sitl {
         tracing::info!(
+            sim_time_s = s.sim_time_s,
             collisions = s.collisions.len(),
             min_pair_distance_m = s.min_pair_distance_m,
             min_obstacle_clearance_m = s.min_obstacle_clearance_m,

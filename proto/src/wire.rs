@@ -183,6 +183,47 @@ pub fn frame(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
     v
 }
 
+/// Largest datagram [`Packer`] builds: frames beyond it start a new one. Below the Ethernet
+/// MTU, so no datagram is ever fragmented.
+pub const MAX_PACKED: usize = 1400;
+
+/// Frames for one destination, packed into as few datagrams as fit [`MAX_PACKED`]: MAVLink
+/// over UDP allows several frames per datagram (the autopilots parse a byte stream), and a
+/// datagram costs the kernel far more than its bytes. 250 vehicles behind one port then
+/// take about a dozen datagrams per control step instead of 250.
+#[derive(Debug, Default)]
+pub struct Packer {
+    buf: Vec<u8>,
+    frames: usize,
+}
+
+impl Packer {
+    /// Whether `frame` can join what is packed (anything joins an empty packer).
+    pub fn fits(&self, frame: &[u8]) -> bool {
+        self.buf.is_empty() || self.buf.len() + frame.len() <= MAX_PACKED
+    }
+
+    pub fn push(&mut self, frame: &[u8]) {
+        self.buf.extend_from_slice(frame);
+        self.frames += 1;
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.buf.is_empty()
+    }
+
+    /// Frames packed so far.
+    pub fn frames(&self) -> usize {
+        self.frames
+    }
+
+    /// The datagram, leaving the packer empty.
+    pub fn take(&mut self) -> Vec<u8> {
+        self.frames = 0;
+        std::mem::take(&mut self.buf)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

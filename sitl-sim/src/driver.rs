@@ -14,6 +14,7 @@ use crate::fleet::{Fleet, Route, Summary};
 use crate::turns::{self, Turns};
 use proto::autopilot::system_id;
 use proto::clock::SharedClock;
+use proto::wire;
 use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
@@ -257,25 +258,62 @@ impl Driver {
 
     /// Sends what the fleet has to send; returns how many datagrams left.
     fn flush(&mut self) -> u64 {
-        let mut sent = 0;
+        self.flush_at_most(usize::MAX)
+    }
+
+    /// Sends at most `limit` datagrams of what the fleet has, frames for one destination from
+    /// one socket packed together ([`wire::Packer`]); the rest stay queued, in order. Returns
+    /// how many datagrams left.
+    fn flush_at_most(&mut self, limit: usize) -> u64 {
+        let mut sent = 0u64;
+        let mut datagrams = 0usize;
+        let mut packer = wire::Packer::default();
+        // (socket, destination) of what is packed: the shared socket is `None`.
+        let mut dest: Option<(Option<usize>, SocketAddr)> = None;
         while let Some((i, bytes)) = self.fleet.poll_transmit() {
             let Some(to) = self.peers[i] else {
                 self.unsent += 1;
                 continue;
             };
-            let sock = match &self.shared {
-                Some(s) => s,
-                None => &self.sockets[i],
-            };
-            match sock.try_send_to(&bytes, to) {
-                Ok(_) => sent += 1,
-                Err(e) => {
-                    self.unsent += 1;
-                    tracing::debug!(vehicle = i, error = %e, "send failed");
+            let key = (self.shared.is_none().then_some(i), to);
+            if !packer.is_empty() && (dest != Some(key) || !packer.fits(&bytes)) {
+                sent += self.send_packed(&mut packer, dest);
+                datagrams += 1;
+                if datagrams >= limit {
+                    self.fleet.requeue_front(i, bytes);
+                    return sent;
                 }
             }
+            dest = Some(key);
+            packer.push(&bytes);
         }
-        sent
+        sent + self.send_packed(&mut packer, dest)
+    }
+
+    /// Sends what `packer` holds to `dest`; 1 when it left.
+    fn send_packed(
+        &mut self,
+        packer: &mut wire::Packer,
+        dest: Option<(Option<usize>, SocketAddr)>,
+    ) -> u64 {
+        let (Some((sock, to)), false) = (dest, packer.is_empty()) else {
+            return 0;
+        };
+        let frames = packer.frames() as u64;
+        let bytes = packer.take();
+        let sock = match (&self.shared, sock) {
+            (Some(s), _) => s,
+            (None, Some(i)) => &self.sockets[i],
+            (None, None) => return 0,
+        };
+        match sock.try_send_to(&bytes, to) {
+            Ok(_) => 1,
+            Err(e) => {
+                self.unsent += frames;
+                tracing::debug!(%to, error = %e, "send failed");
+                0
+            }
+        }
     }
 
     /// Returns false when the run must end.
@@ -502,8 +540,9 @@ impl Driver {
             }
             let now = self.fleet.now();
             self.advance(now);
-            let mut sent = self.flush();
-            if sent == 0 {
+            // What is still queued from this instant goes first, a turn's worth at a time.
+            let mut sent = self.flush_at_most(turns::MAX_DATAGRAMS_PER_TURN);
+            if sent == 0 && !self.fleet.has_transmit() {
                 if self.finished() {
                     return;
                 }
@@ -522,7 +561,7 @@ impl Driver {
                 }
                 self.advance(next);
                 self.fleet.count_lockstep_step();
-                sent = self.flush();
+                sent = self.flush_at_most(turns::MAX_DATAGRAMS_PER_TURN);
             }
             turns.give_client(sent);
         }

@@ -457,6 +457,16 @@ impl Fleet {
         self.out.pop_front()
     }
 
+    /// Puts back a datagram [`Fleet::poll_transmit`] gave, to go first next time.
+    pub fn requeue_front(&mut self, vehicle: usize, bytes: Vec<u8>) {
+        self.out.push_front((vehicle, bytes));
+    }
+
+    /// Whether [`Fleet::poll_transmit`] has something.
+    pub fn has_transmit(&self) -> bool {
+        !self.out.is_empty()
+    }
+
     fn gated(m: &Member) -> bool {
         !m.dead
             && !m.lock.silent

@@ -1,7 +1,7 @@
 //! Collisions as a referee sees them: every vehicle sampled at one instant, a vehicle inside
 //! an obstacle or two closer than r_a opening an event that lasts until the condition clears.
 
-use proto::{World, v2};
+use proto::{Vec2, World, v2};
 use std::time::Duration;
 
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -34,6 +34,8 @@ pub struct Monitor {
     open_obstacles: rustc_hash::FxHashMap<usize, usize>,
     min_pair: f64,
     min_clearance: f64,
+    /// Scratch: the candidate pairs of the last check.
+    candidates: Vec<(usize, usize)>,
 }
 
 impl Default for Monitor {
@@ -50,6 +52,7 @@ impl Monitor {
             open_obstacles: Default::default(),
             min_pair: f64::INFINITY,
             min_clearance: f64::INFINITY,
+            candidates: Vec::new(),
         }
     }
 
@@ -88,24 +91,51 @@ impl Monitor {
                 c.min(0.0),
             );
         }
-        for a in 0..pos.len() {
-            for b in a + 1..pos.len() {
-                let d = ((pos[a][0] - pos[b][0]).powi(2)
-                    + (pos[a][1] - pos[b][1]).powi(2)
-                    + (pos[a][2] - pos[b][2]).powi(2))
-                .sqrt();
-                self.min_pair = self.min_pair.min(d);
+        self.check_pairs(ts, pos, r_a);
+    }
+
+    /// Pairs closer than r_a, and the closest pair. The candidates come from a grid in the
+    /// plane (a 3D distance is never below the planar one), so the cost stays near O(n).
+    fn check_pairs(&mut self, ts: f64, pos: &[[f64; 3]], r_a: f64) {
+        let d3 = |a: usize, b: usize| {
+            ((pos[a][0] - pos[b][0]).powi(2)
+                + (pos[a][1] - pos[b][1]).powi(2)
+                + (pos[a][2] - pos[b][2]).powi(2))
+            .sqrt()
+        };
+        let radius = (4.0 * r_a).max(1.0);
+        let flat: Vec<Vec2> = pos.iter().map(|p| v2(p[0], p[1])).collect();
+        let mut candidates = std::mem::take(&mut self.candidates);
+        proto::grid::pairs_within(&flat, radius, &mut candidates);
+        let mut closest = f64::INFINITY;
+        let mut colliding = rustc_hash::FxHashSet::default();
+        for &(a, b) in &candidates {
+            let d = d3(a, b);
+            closest = closest.min(d);
+            if d < r_a {
+                colliding.insert((a, b));
                 Self::track(
                     &mut self.events,
                     &mut self.open_pairs,
                     (a, b),
-                    d < r_a,
+                    true,
                     CollisionKind::Pair { a, b },
                     ts,
                     d,
                 );
             }
         }
+        self.candidates = candidates;
+        // Any pair outside the candidates is at least `radius` apart.
+        if closest >= radius {
+            for a in 0..pos.len() {
+                for b in a + 1..pos.len() {
+                    closest = closest.min(d3(a, b));
+                }
+            }
+        }
+        self.min_pair = self.min_pair.min(closest);
+        self.open_pairs.retain(|k, _| colliding.contains(k));
     }
 
     fn track<K: std::hash::Hash + Eq + Copy>(
@@ -137,5 +167,55 @@ impl Monitor {
             }
             (false, None) => {}
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The grid's answer is the double loop's: the closest pair and the pairs within r_a.
+    #[test]
+    fn pairs_from_the_grid_match_every_pair() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let world = World::default();
+        for n in [2, 10, 40, 300] {
+            let mut m = Monitor::new();
+            for k in 0..5 {
+                let pos: Vec<[f64; 3]> = (0..n)
+                    .map(|_| {
+                        [
+                            rng.random_range(0.0..12.0),
+                            rng.random_range(0.0..12.0),
+                            rng.random_range(4.0..6.0),
+                        ]
+                    })
+                    .collect();
+                m.check(Duration::from_millis(10 * k), &pos, &world, 0.3);
+                let mut closest = f64::INFINITY;
+                let mut open = std::collections::BTreeSet::new();
+                for a in 0..n {
+                    for b in a + 1..n {
+                        let d = ((pos[a][0] - pos[b][0]).powi(2)
+                            + (pos[a][1] - pos[b][1]).powi(2)
+                            + (pos[a][2] - pos[b][2]).powi(2))
+                        .sqrt();
+                        closest = closest.min(d);
+                        if d < 0.3 {
+                            open.insert((a, b));
+                        }
+                    }
+                }
+                assert!(m.min_pair() <= closest, "n = {n}");
+                let ours: std::collections::BTreeSet<_> = m.open_pairs.keys().copied().collect();
+                assert_eq!(ours, open, "n = {n}, check {k}");
+            }
+        }
+        // One check alone: the minimum is exact.
+        let pos = [[0.0, 0.0, 5.0], [30.0, 0.0, 5.0], [30.0, 0.5, 5.2]];
+        let mut m = Monitor::new();
+        m.check(Duration::ZERO, &pos, &world, 0.3);
+        assert!((m.min_pair() - (0.25f64 + 0.04).sqrt()).abs() < 1e-12);
     }
 }

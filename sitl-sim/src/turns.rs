@@ -22,6 +22,12 @@ use tokio::sync::{mpsc, watch};
 /// against a hang and is logged: determinism holds as long as it never fires.
 pub const MISSING_DATAGRAM_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// Datagrams a side sends in one turn at most; the rest wait for its next turn at the same
+/// instant. Within a turn nobody reads, so a burst must fit the receiving socket's buffer:
+/// 250 vehicles behind one port overflowed Linux's default 208 KiB. 64 small frames fit it
+/// with room to spare.
+pub const MAX_DATAGRAMS_PER_TURN: usize = 64;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Holder {
     Client,

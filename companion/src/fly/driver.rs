@@ -3,7 +3,7 @@
 
 use super::event::Outcome;
 use super::flight::{CoreOptions, FlightCore};
-use super::outbox::Output;
+use super::outbox::{Output, Transmit};
 use super::record::FlightRecord;
 use super::spec::VehicleSpec;
 use crate::metrics::Summary;
@@ -13,6 +13,8 @@ use proto::autopilot::Flavour;
 #[cfg(feature = "sitl")]
 use proto::clock::SharedClock;
 use proto::endpoint::Endpoint;
+use proto::wire::Packer;
+use std::collections::VecDeque;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -246,6 +248,66 @@ pub fn runtime(opts: &FlyOptions) -> std::io::Result<tokio::runtime::Runtime> {
     }
 }
 
+/// Sends at most `limit` datagrams of `pending`, consecutive frames for one destination from
+/// one socket packed together (`proto::wire::Packer`); returns how many datagrams left.
+async fn send_packed(
+    sockets: &[Arc<UdpSocket>],
+    pending: &mut VecDeque<Transmit>,
+    limit: usize,
+    rec: &mut FlightRecord,
+    trigger: Option<Instant>,
+) -> u64 {
+    let mut sent = 0;
+    let mut datagrams = 0;
+    let mut packer = Packer::default();
+    let mut dest = None;
+    while datagrams < limit
+        && let Some(t) = pending.pop_front()
+    {
+        let key = (t.link, t.to);
+        if !packer.is_empty() && (dest != Some(key) || !packer.fits(&t.bytes)) {
+            sent += send_datagram(sockets, dest, packer.take()).await;
+            datagrams += 1;
+            if datagrams >= limit {
+                pending.push_front(t);
+                return sent;
+            }
+        }
+        if let (true, Some(at)) = (t.setpoint, trigger) {
+            rec.latency(t.vehicle, at.elapsed().as_secs_f64() * 1e6);
+        }
+        dest = Some(key);
+        packer.push(&t.bytes);
+    }
+    if !packer.is_empty() {
+        sent += send_datagram(sockets, dest, packer.take()).await;
+    }
+    sent
+}
+
+/// Sends one datagram (waiting for the socket if it is full); 1 when it left.
+async fn send_datagram(
+    sockets: &[Arc<UdpSocket>],
+    dest: Option<(usize, SocketAddr)>,
+    bytes: Vec<u8>,
+) -> u64 {
+    let Some((link, to)) = dest else { return 0 };
+    let sock = &sockets[link];
+    let sent = match sock.try_send_to(&bytes, to) {
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+            sock.send_to(&bytes, to).await.map(|_| ())
+        }
+        r => r.map(|_| ()),
+    };
+    match sent {
+        Ok(()) => 1,
+        Err(e) => {
+            tracing::debug!(error = %e, %to, "send failed");
+            0
+        }
+    }
+}
+
 fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
     eprintln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
     core.interrupt(now);
@@ -350,31 +412,25 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     let mut datagrams_sent = 0u64;
     #[cfg(feature = "sitl")]
     let mut sent_at_handover = 0u64;
+    let mut pending: VecDeque<Transmit> = VecDeque::new();
     loop {
         // Everything the core has to say, then when it next needs us.
         let deadline = loop {
             match core.poll_output() {
-                Output::Transmit(t) => {
-                    let sock = &sockets[t.link];
-                    let sent = match sock.try_send_to(&t.bytes, t.to) {
-                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                            sock.send_to(&t.bytes, t.to).await.map(|_| ())
-                        }
-                        r => r.map(|_| ()),
-                    };
-                    match sent {
-                        Ok(()) => datagrams_sent += 1,
-                        Err(e) => tracing::debug!(error = %e, to = %t.to, "send failed"),
-                    }
-                    if let (true, Some(at)) = (t.setpoint, trigger) {
-                        rec.latency(t.vehicle, at.elapsed().as_secs_f64() * 1e6);
-                    }
-                }
+                Output::Transmit(t) => pending.push_back(t),
                 Output::Event(e) => rec.on_event(e)?,
                 Output::Timeout(d) => break d,
             }
         };
-        trigger = None;
+        // Taking turns, at most a turn's worth goes out at once (below).
+        #[cfg(feature = "sitl")]
+        let taking_turns = turns.is_some() && rec.outcome().is_none();
+        #[cfg(not(feature = "sitl"))]
+        let taking_turns = false;
+        if !taking_turns {
+            datagrams_sent +=
+                send_packed(&sockets, &mut pending, usize::MAX, &mut rec, trigger).await;
+        }
         rec.flush_tlog(&mut core)?;
         if rec.outcome().is_some() {
             break;
@@ -400,9 +456,18 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         #[cfg(feature = "sitl")]
         if let Some(t) = turns.as_mut() {
             if my_turn {
+                let k = sitl_sim::turns::MAX_DATAGRAMS_PER_TURN;
+                datagrams_sent += send_packed(&sockets, &mut pending, k, &mut rec, trigger).await;
+                // More to send at this instant: the sim must not move its clock yet.
+                let deadline = if pending.is_empty() {
+                    deadline
+                } else {
+                    clock.now()
+                };
                 t.give_sim(datagrams_sent - sent_at_handover, deadline);
                 sent_at_handover = datagrams_sent;
                 my_turn = false;
+                trigger = None;
             }
             tokio::select! {
                 n = t.client_turn() => {
@@ -425,6 +490,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             }
             continue;
         }
+        trigger = None;
         tokio::select! {
             d = rx.recv() => {
                 let Some(d) = d else { bail!("every socket closed") };

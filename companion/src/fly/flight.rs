@@ -429,11 +429,9 @@ impl FlightCore {
                     return;
                 }
                 let hb = gcs_heartbeat();
-                for i in 0..self.vehicles.len() {
-                    if self.vehicles[i].state != State::Out {
-                        self.out.send(now, i, &hb, false);
-                    }
-                }
+                let to = (0..self.vehicles.len()).filter(|&i| self.vehicles[i].state != State::Out);
+                let to: Vec<usize> = to.collect();
+                self.out.send_once_per_destination(now, to, &hb);
                 self.timers.set(Timer::GcsHeartbeat, now + HEARTBEAT_PERIOD);
             }
             Timer::Connect => self.connect_deadline(),

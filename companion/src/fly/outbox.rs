@@ -98,6 +98,24 @@ impl Outbox {
     }
 
     /// Frames `msg` for vehicle `i` and queues it; `setpoint` marks a formation set-point.
+    /// `msg` once to each destination among `vehicles`: vehicles behind one port share it
+    /// (a GCS heartbeat is for a link, not a vehicle; 250 of them to one port would reach
+    /// each of the 250 vehicles 250 times).
+    pub fn send_once_per_destination(
+        &mut self,
+        now: Duration,
+        vehicles: impl IntoIterator<Item = usize>,
+        msg: &MavMessage,
+    ) {
+        let mut seen = rustc_hash::FxHashSet::default();
+        for i in vehicles {
+            match self.routing.destination(i) {
+                Some(d) if !seen.insert(d) => {}
+                _ => self.send(now, i, msg, false),
+            }
+        }
+    }
+
     pub fn send(&mut self, now: Duration, i: usize, msg: &MavMessage, setpoint: bool) {
         let Some((link, to, sequence)) = self.routing.address(i) else {
             return;

@@ -159,6 +159,12 @@ impl Routing {
         }
     }
 
+    /// Where a message for vehicle `i` goes: (link, address); `None` before a `udpin`
+    /// vehicle is heard.
+    pub fn destination(&self, vehicle: usize) -> Option<(usize, SocketAddr)> {
+        Some((self.vehicle_link[vehicle], self.peers[vehicle]?.addr))
+    }
+
     /// The link, destination and next sequence number of a message for vehicle `i`; `None`
     /// (counted) when a `udpin` vehicle has not been heard yet.
     pub fn address(&mut self, vehicle: usize) -> Option<(usize, SocketAddr, u8)> {
