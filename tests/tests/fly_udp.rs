@@ -104,3 +104,28 @@ fn a_death_in_a_lockstepped_flight_costs_no_wall_clock_wait() {
     );
     assert_eq!(r.sitl.as_ref().unwrap().lockstep_timeouts, 0);
 }
+
+#[test]
+fn lockstep_is_deterministic_at_larger_n_and_behind_one_port() {
+    for (n, shared) in [(25, false), (100, true)] {
+        let mut file = narrow_passage().file;
+        file.formation.n = n;
+        file.start.spread = 3.0;
+        file.world.bounds = None;
+        // 10 s of formation flight: enough to interleave every vehicle's traffic.
+        file.run.max_steps = 500;
+        let sc = proto::Scenario::from_file(file, std::path::Path::new("n.toml")).unwrap();
+        let o = SitlOptions {
+            lockstep: true,
+            shared_port: shared,
+            ..SitlOptions::new(Flavour::Px4)
+        };
+        let name = format!("udp-det-{n}");
+        let (a, out_a) = udp_flight(&format!("{name}-a"), sc.clone(), o.clone());
+        let (b, out_b) = udp_flight(&format!("{name}-b"), sc, o);
+        let read = |d: &std::path::Path| std::fs::read(d.join("trajectory.csv")).unwrap();
+        assert!(read(&out_a) == read(&out_b), "n = {n}: the two runs differ");
+        assert_eq!(a.summary.steps, b.summary.steps, "n = {n}");
+        assert_eq!(a.sitl.as_ref().unwrap().lockstep_timeouts, 0, "n = {n}");
+    }
+}
