@@ -42,10 +42,11 @@ fn open_field(root: &Path, n: usize, seconds: f64) -> proto::scenario::ScenarioF
     file
 }
 
-/// Lock-stepped flights of `n` vehicles behind one port (20 s of formation flight): x real
-/// time, and the ratio to the socket floor of n datagrams each way per control period.
+/// Lock-stepped flights of `n` vehicles behind shared ports (one per network of 250; 20 s
+/// of formation flight): x real time, and the ratio to the socket floor of n datagrams each
+/// way per control period.
 fn lockstep_scale(root: &Path) {
-    for n in [100, 250] {
+    for n in [100, 250, 1000] {
         let sc = Scenario::from_file(open_field(root, n, 20.0), Path::new("open.toml")).unwrap();
         let (mut walls, mut speed) = (Vec::new(), Vec::new());
         for k in 0..3 {
@@ -68,7 +69,7 @@ fn lockstep_scale(root: &Path) {
         let rounds = (x * m / sc.run.dt) as usize;
         let floor = socket_floor(n, rounds);
         println!(
-            "fly_load/lockstep_{n}_px4_shared_port: median {m:.2} s wall over 3 runs, {x:.1}x real time; socket floor for {rounds} periods of {n} + {n} datagrams {floor:.2} s: {:.2}x the floor",
+            "fly_load/lockstep_{n}_px4_shared_ports: median {m:.2} s wall over 3 runs, {x:.1}x real time; socket floor for {rounds} periods of {n} + {n} datagrams {floor:.2} s: {:.2}x the floor",
             m / floor
         );
     }

@@ -447,10 +447,21 @@ pub fn gcs_heartbeat() -> mavlink::dialects::ardupilotmega::MavMessage {
 /// The component id of an autopilot (`MAV_COMP_ID_AUTOPILOT1`).
 pub const AUTOPILOT_COMPONENT: u8 = 1;
 
+/// Vehicles per MAVLink network of a large simulated fleet: system ids are 1..=254 per
+/// network (0 is broadcast, 255 the companion), so a fleet of more is split into networks of
+/// this many, each behind its own port when they share ports.
+pub const NETWORK_SIZE: usize = 250;
+
 /// The system id of vehicle `index` (0-based) in a multi-vehicle SITL: PX4 MAV_SYS_ID = i + 1
-/// and ArduPilot `--auto-sysid` both number from 1.
+/// and ArduPilot `--auto-sysid` both number from 1, again in each network of
+/// [`NETWORK_SIZE`].
 pub fn system_id(index: usize) -> u8 {
-    u8::try_from(index + 1).unwrap_or(u8::MAX)
+    u8::try_from(index % NETWORK_SIZE + 1).expect("NETWORK_SIZE < 255")
+}
+
+/// The network (0-based) vehicle `index` belongs to.
+pub fn network(index: usize) -> usize {
+    index / NETWORK_SIZE
 }
 
 #[cfg(test)]

@@ -4,11 +4,14 @@
 use crate::faults::FaultSpec;
 use crate::fleet::FleetConfig;
 use crate::vehicle::{GeoPoint, ModelParams, VehicleConfig};
-use proto::autopilot::{Flavour, system_id};
+use proto::autopilot::{Flavour, NETWORK_SIZE, system_id};
 use proto::{Scenario, Vec2, World, v2};
 use std::fmt;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::time::Duration;
+
+/// Most vehicles one simulation runs (the scenario's bound on n).
+pub const MAX_VEHICLES: usize = 5000;
 
 /// How sim time relates to wall time.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -61,7 +64,8 @@ pub struct SimConfig {
     pub bind_base: Option<u16>,
     pub port_stride: u16,
     pub remote: Option<RemotePlan>,
-    /// Put all vehicles behind this one port (0: ephemeral), told apart by system id.
+    /// Put the vehicles behind shared ports, told apart by system id: network k of
+    /// [`NETWORK_SIZE`] vehicles listens on this port + k (0: ephemeral ports).
     pub shared_port: Option<u16>,
     pub time: TimeMode,
     /// Faults for all links, then per-vehicle overrides.
@@ -166,9 +170,9 @@ impl SimConfig {
 
     pub(crate) fn validate(&self) -> Result<(), SimError> {
         let n = self.origins.len();
-        if n == 0 || n > 254 {
+        if n == 0 || n > MAX_VEHICLES {
             return Err(SimError::Config(format!(
-                "need 1..=254 vehicles (system ids 1..=254), got {n}"
+                "need 1..={MAX_VEHICLES} vehicles, got {n} (system ids repeat in networks of {NETWORK_SIZE})"
             )));
         }
         for (k, f) in std::iter::once(&self.faults)
@@ -293,7 +297,8 @@ pub struct VehiclePorts {
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct PortMap {
     pub flavour: String,
-    pub shared: Option<SocketAddr>,
+    /// The shared port of each network (empty without shared ports).
+    pub shared: Vec<SocketAddr>,
     pub vehicles: Vec<VehiclePorts>,
 }
 
@@ -305,8 +310,11 @@ impl fmt::Display for PortMap {
             self.vehicles.len(),
             self.flavour
         )?;
-        if let Some(s) = self.shared {
-            writeln!(f, "  shared port {s} (vehicles told apart by system id)")?;
+        for (k, s) in self.shared.iter().enumerate() {
+            writeln!(
+                f,
+                "  network {k}: shared port {s} (vehicles told apart by system id)"
+            )?;
         }
         for v in &self.vehicles {
             writeln!(

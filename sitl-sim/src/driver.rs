@@ -12,7 +12,7 @@ pub use crate::config::{PortMap, RemotePlan, SimConfig, SimError, TimeMode, Vehi
 use crate::faults::FaultSpec;
 use crate::fleet::{Fleet, Route, Summary};
 use crate::turns::{self, Turns};
-use proto::autopilot::system_id;
+use proto::autopilot::{network, system_id};
 use proto::clock::SharedClock;
 use proto::wire;
 use std::net::SocketAddr;
@@ -40,22 +40,28 @@ impl Sim {
         let n = cfg.origins.len();
         let mut sockets: Vec<Arc<UdpSocket>> = Vec::new();
         let mut vehicles = Vec::new();
-        let shared = match cfg.shared_port {
-            Some(p) => {
-                let addr = SocketAddr::new(cfg.bind_host, p);
+        // One shared port per network (port + k, or ephemeral ports).
+        let mut shared: Vec<Arc<UdpSocket>> = Vec::new();
+        if let Some(p) = cfg.shared_port {
+            for k in 0..=network(n - 1) {
+                let port = if p == 0 {
+                    0
+                } else {
+                    p.saturating_add(k as u16)
+                };
+                let addr = SocketAddr::new(cfg.bind_host, port);
                 let s = UdpSocket::bind(addr)
                     .await
                     .map_err(|source| SimError::Bind {
-                        what: "the shared port".into(),
+                        what: format!("the shared port of network {k}"),
                         addr,
                         source,
                     })?;
-                Some(Arc::new(s))
+                shared.push(Arc::new(s));
             }
-            None => None,
-        };
+        }
         for i in 0..n {
-            let local = match &shared {
+            let local = match shared.get(network(i)) {
                 Some(s) => s.local_addr().expect("bound socket has an address"),
                 None => {
                     let addr = cfg.bind_addr(i);
@@ -80,7 +86,10 @@ impl Sim {
         }
         let ports = PortMap {
             flavour: cfg.flavour.to_string(),
-            shared: shared.as_ref().map(|s| s.local_addr().expect("bound")),
+            shared: shared
+                .iter()
+                .map(|s| s.local_addr().expect("bound"))
+                .collect(),
             vehicles,
         };
 
@@ -88,21 +97,19 @@ impl Sim {
 
         let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
         let mut readers = Vec::new();
-        match &shared {
-            Some(s) => readers.push(tokio::spawn(read_loop(
+        for (k, s) in shared.iter().enumerate() {
+            readers.push(tokio::spawn(read_loop(
                 s.clone(),
-                Route::Shared,
+                Route::Shared(k),
                 data_tx.clone(),
-            ))),
-            None => {
-                for (i, s) in sockets.iter().enumerate() {
-                    readers.push(tokio::spawn(read_loop(
-                        s.clone(),
-                        Route::Vehicle(i),
-                        data_tx.clone(),
-                    )));
-                }
-            }
+            )));
+        }
+        for (i, s) in sockets.iter().enumerate() {
+            readers.push(tokio::spawn(read_loop(
+                s.clone(),
+                Route::Vehicle(i),
+                data_tx.clone(),
+            )));
         }
         drop(data_tx);
         let (ctrl_tx, ctrl_rx) = mpsc::unbounded_channel();
@@ -229,10 +236,18 @@ async fn read_loop(sock: Arc<UdpSocket>, route: Route, tx: mpsc::Sender<Datagram
     }
 }
 
+/// A socket of the simulation: a vehicle's own, or a network's shared one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Sock {
+    Vehicle(usize),
+    Network(usize),
+}
+
 struct Driver {
     fleet: Fleet,
     sockets: Vec<Arc<UdpSocket>>,
-    shared: Option<Arc<UdpSocket>>,
+    /// The shared port of each network (empty: a port per vehicle).
+    shared: Vec<Arc<UdpSocket>>,
     /// Where each vehicle sends: the last address that talked to it, else its remote.
     peers: Vec<Option<SocketAddr>>,
     time: TimeMode,
@@ -268,14 +283,19 @@ impl Driver {
         let mut sent = 0u64;
         let mut datagrams = 0usize;
         let mut packer = wire::Packer::default();
-        // (socket, destination) of what is packed: the shared socket is `None`.
-        let mut dest: Option<(Option<usize>, SocketAddr)> = None;
+        // (socket, destination) of what is packed.
+        let mut dest: Option<(Sock, SocketAddr)> = None;
         while let Some((i, bytes)) = self.fleet.poll_transmit() {
             let Some(to) = self.peers[i] else {
                 self.unsent += 1;
                 continue;
             };
-            let key = (self.shared.is_none().then_some(i), to);
+            let sock = if self.shared.is_empty() {
+                Sock::Vehicle(i)
+            } else {
+                Sock::Network(network(i))
+            };
+            let key = (sock, to);
             if !packer.is_empty() && (dest != Some(key) || !packer.fits(&bytes)) {
                 sent += self.send_packed(&mut packer, dest);
                 datagrams += 1;
@@ -291,20 +311,15 @@ impl Driver {
     }
 
     /// Sends what `packer` holds to `dest`; 1 when it left.
-    fn send_packed(
-        &mut self,
-        packer: &mut wire::Packer,
-        dest: Option<(Option<usize>, SocketAddr)>,
-    ) -> u64 {
+    fn send_packed(&mut self, packer: &mut wire::Packer, dest: Option<(Sock, SocketAddr)>) -> u64 {
         let (Some((sock, to)), false) = (dest, packer.is_empty()) else {
             return 0;
         };
         let frames = packer.frames() as u64;
         let bytes = packer.take();
-        let sock = match (&self.shared, sock) {
-            (Some(s), _) => s,
-            (None, Some(i)) => &self.sockets[i],
-            (None, None) => return 0,
+        let sock = match sock {
+            Sock::Vehicle(i) => &self.sockets[i],
+            Sock::Network(k) => &self.shared[k],
         };
         match sock.try_send_to(&bytes, to) {
             Ok(_) => 1,
@@ -571,8 +586,8 @@ impl Driver {
     /// false when the sockets are gone.
     async fn receive_batch(&mut self, n: u64, data: &mut mpsc::Receiver<Datagram>) -> bool {
         let key = |d: &Datagram| match d.route {
-            Route::Shared => 0,
-            Route::Vehicle(i) => i + 1,
+            Route::Shared(k) => k,
+            Route::Vehicle(i) => i + 1 + self.shared.len(),
         };
         let batch = match turns::receive_batch(data, n, key).await {
             Ok(b) => b,

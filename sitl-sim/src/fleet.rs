@@ -9,7 +9,7 @@ use crate::vehicle::{Vehicle, VehicleConfig, VehicleStats};
 use crate::wire::{self, Frame, WireStats};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
 use mavlink::{MavHeader, Message};
-use proto::autopilot::{AUTOPILOT_COMPONENT, answers};
+use proto::autopilot::{AUTOPILOT_COMPONENT, NETWORK_SIZE, answers};
 use proto::signing::{Key, Signing, SigningStats, Stamp, Verdict};
 use proto::{Vec2, World};
 use std::collections::VecDeque;
@@ -28,9 +28,20 @@ const SIGNING_LINK_ID: u8 = 0;
 pub enum Route {
     /// On vehicle `i`'s own port: frames for other system ids are ignored.
     Vehicle(usize),
-    /// On the shared port: frames go to the vehicle their target system names; frames
-    /// without a target (heartbeats) go to every vehicle.
-    Shared,
+    /// On network `k`'s shared port: frames go to the vehicle of that network their target
+    /// system names; frames without a target (heartbeats) go to every vehicle of it.
+    Shared(usize),
+}
+
+/// The vehicles (by index) of network `k` in a fleet of `n`.
+fn network_members(k: usize, n: usize) -> std::ops::Range<usize> {
+    (k * NETWORK_SIZE).min(n)..((k + 1) * NETWORK_SIZE).min(n)
+}
+
+/// The vehicle of network `k` with system id `sys`, if any.
+fn network_vehicle(k: usize, n: usize, sys: u8) -> Option<usize> {
+    let i = (k * NETWORK_SIZE + usize::from(sys)).checked_sub(1)?;
+    (sys >= 1 && network_members(k, n).contains(&i)).then_some(i)
 }
 
 /// Per-vehicle counters.
@@ -133,6 +144,8 @@ pub struct Fleet {
     monitor: Monitor,
     out: VecDeque<(usize, Vec<u8>)>,
     lockstep_steps: u64,
+    /// Scratch of `on_datagram`: which vehicles a datagram reached.
+    hit: Vec<bool>,
     /// Turn-taking lock-step: turns that went on without datagrams the client sent.
     turn_timeouts: u64,
     unroutable: u64,
@@ -197,6 +210,7 @@ impl Fleet {
             monitor: Monitor::new(),
             out: VecDeque::new(),
             lockstep_steps: 0,
+            hit: Vec::new(),
             turn_timeouts: 0,
             unroutable: 0,
         }
@@ -275,7 +289,9 @@ impl Fleet {
         let now = self.now;
         let n = self.members.len();
         let mut stats = WireStats::default();
-        let mut hit = [false; 256];
+        let mut hit = std::mem::take(&mut self.hit);
+        hit.clear();
+        hit.resize(n, false);
         let members = &mut self.members;
         let mut unroutable = 0u64;
         wire::parse_frames(bytes, &mut stats, |f| {
@@ -285,16 +301,14 @@ impl Fleet {
             let target = msg.target_system_id();
             let dests: Box<dyn Iterator<Item = usize>> = match (route, target) {
                 (Route::Vehicle(i), _) => Box::new(std::iter::once(i)),
-                (Route::Shared, Some(0) | None) => Box::new(0..n),
-                (Route::Shared, Some(t)) => {
-                    match members.iter().position(|m| m.v.config().system_id == t) {
-                        Some(i) => Box::new(std::iter::once(i)),
-                        None => {
-                            unroutable += 1;
-                            Box::new(std::iter::empty())
-                        }
+                (Route::Shared(k), Some(0) | None) => Box::new(network_members(k, n)),
+                (Route::Shared(k), Some(t)) => match network_vehicle(k, n, t) {
+                    Some(i) => Box::new(std::iter::once(i)),
+                    None => {
+                        unroutable += 1;
+                        Box::new(std::iter::empty())
                     }
-                }
+                },
             };
             for i in dests {
                 let m = &mut members[i];
@@ -322,7 +336,7 @@ impl Fleet {
                     m.lock.silent = false;
                     m.lock.consecutive_timeouts = 0;
                 }
-                hit[i.min(255)] = true;
+                hit[i] = true;
                 m.inbound.push(now, (h, msg.clone()));
             }
         });
@@ -332,14 +346,18 @@ impl Fleet {
         }
         match route {
             Route::Vehicle(i) => self.members[i].wire.add(&stats),
-            // Errors on the shared port are booked on the first vehicle.
-            Route::Shared => self.members[0].wire.add(&stats),
+            // Errors on a shared port are booked on the network's first vehicle.
+            Route::Shared(k) => {
+                let first = network_members(k, n).start.min(n - 1);
+                self.members[first].wire.add(&stats)
+            }
         }
-        for (i, h) in hit.iter().enumerate().take(n) {
+        for (i, h) in hit.iter().enumerate() {
             if *h {
                 routed(i);
             }
         }
+        self.hit = hit;
     }
 
     /// COMMAND_LONG frames whose command id the dialect does not know are dropped by the
@@ -350,10 +368,7 @@ impl Fleet {
         for (sys, comp, command, frame) in unknown_commands(bytes) {
             let target = match route {
                 Route::Vehicle(i) => Some(i),
-                Route::Shared => self
-                    .members
-                    .iter()
-                    .position(|m| m.v.config().system_id == sys),
+                Route::Shared(k) => network_vehicle(k, self.members.len(), sys),
             };
             let Some(i) = target else { continue };
             let m = &mut self.members[i];

@@ -47,7 +47,8 @@ pub struct RigOptions {
     pub kill: Vec<(usize, Duration)>,
     /// Time from boot until arming is allowed; the flavour's default when `None`.
     pub boot_delay: Option<Duration>,
-    /// All vehicles behind one port, told apart by system id (as behind a router).
+    /// The vehicles behind shared ports, told apart by system id (as behind a router): one
+    /// port per network of `proto::autopilot::NETWORK_SIZE`.
     pub shared_port: bool,
     /// MAVLink 2 signing key of every vehicle.
     pub signing_key: Option<proto::signing::Key>,
@@ -147,7 +148,6 @@ impl Rig {
         let cfg = options.sim_config(scenario, seed)?;
         let origins = cfg.origins.clone();
         let handle = Sim::spawn(cfg).await?;
-        let shared = handle.ports().shared;
         let vehicles = handle
             .ports()
             .vehicles
@@ -156,7 +156,7 @@ impl Rig {
             .map(|(v, origin)| RigVehicle {
                 system_id: v.system_id,
                 origin,
-                address: shared.unwrap_or(v.local),
+                address: v.local,
             })
             .collect();
         Ok(Self { handle, vehicles })

@@ -129,3 +129,46 @@ fn lockstep_is_deterministic_at_larger_n_and_behind_one_port() {
         assert_eq!(a.sitl.as_ref().unwrap().lockstep_timeouts, 0, "n = {n}");
     }
 }
+
+#[test]
+fn more_than_one_network_of_vehicles_behind_shared_ports() {
+    // 260 vehicles: networks of 250 and 10, system ids 1..=250 and 1..=10 again.
+    let mut file = narrow_passage().file;
+    file.formation.n = 260;
+    file.start.spread = 5.0;
+    file.world.narrow_passage = None;
+    file.world.bounds = None;
+    file.goal.position = [1000.0, 3.5];
+    file.run.max_steps = 100;
+    let sc = proto::Scenario::from_file(file, std::path::Path::new("n.toml")).unwrap();
+    let o = SitlOptions {
+        lockstep: true,
+        shared_port: true,
+        ..SitlOptions::new(Flavour::Px4)
+    };
+    let (r, _) = udp_flight("udp-networks", sc, o);
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, companion::fly::Event::FormationStarted { vehicles: 260 })),
+        "every vehicle of both networks joined: {:?}",
+        &r.events[..r.events.len().min(20)]
+    );
+    assert_eq!(r.summary.steps, 100);
+    let endpoints: std::collections::BTreeSet<&str> = r
+        .port_map
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(" via ").nth(1)?.split(' ').next())
+        .collect();
+    assert_eq!(
+        endpoints.len(),
+        2,
+        "one endpoint per network: {endpoints:?}"
+    );
+    assert!(
+        r.port_map.contains("slot 250: system 1 via"),
+        "{}",
+        &r.port_map[..200]
+    );
+}

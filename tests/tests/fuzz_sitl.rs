@@ -34,7 +34,7 @@ fn the_fleet_takes_hostile_datagrams_and_still_answers() {
                 drain(&mut fleet);
             }
             let route = if k % 5 == 4 {
-                Route::Shared
+                Route::Shared(0)
             } else {
                 Route::Vehicle(k % 5)
             };

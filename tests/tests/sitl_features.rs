@@ -71,7 +71,7 @@ fn shared_port_routes_by_system_id() {
     cfg.shared_port = Some(0);
     cfg.time = TimeMode::RealTime { speedup: 4.0 };
     let sim = rt.block_on(Sim::spawn(cfg)).unwrap();
-    let shared = sim.ports().shared.unwrap();
+    let shared = sim.ports().shared[0];
     assert!(sim.ports().vehicles.iter().all(|v| v.local == shared));
     // One client socket per system id, all talking to the one port.
     let clients: Vec<Client> = (0..3)

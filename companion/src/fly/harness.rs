@@ -12,7 +12,7 @@ use super::outbox::Output;
 use super::record::FlightRecord;
 use super::spec::VehicleSpec;
 use anyhow::{Context, Result, bail};
-use proto::autopilot::system_id;
+use proto::autopilot::{network, system_id};
 use proto::endpoint::Endpoint;
 use sitl_sim::fleet::{Fleet, Route};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
@@ -23,13 +23,15 @@ const TIME_LIMIT: Duration = Duration::from_secs(24 * 3600);
 /// Where the in-memory vehicles "listen": addresses that never touch a socket.
 const BASE_PORT: u16 = 40_000;
 
+/// Vehicle `i`'s address: its own port, or its network's shared one (on 127.0.1.1, so the
+/// two kinds never meet).
 fn address(i: usize, shared: bool) -> SocketAddr {
-    let port = if shared {
-        BASE_PORT
+    if shared {
+        let port = BASE_PORT + network(i) as u16;
+        SocketAddr::new(IpAddr::V4(Ipv4Addr::new(127, 0, 1, 1)), port)
     } else {
-        BASE_PORT + 1 + i as u16
-    };
-    SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), port)
+        SocketAddr::new(IpAddr::V4(Ipv4Addr::LOCALHOST), BASE_PORT + 1 + i as u16)
+    }
 }
 
 /// Which way a datagram goes, for a [`Tap`].
@@ -121,7 +123,9 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
     let mut rec = FlightRecord::create(sc, &opts.out, n)?;
     let route_of = |to: SocketAddr| -> Option<Route> {
         if shared {
-            return Some(Route::Shared);
+            return Some(Route::Shared(usize::from(
+                to.port().checked_sub(BASE_PORT)?,
+            )));
         }
         let k = usize::from(to.port().checked_sub(BASE_PORT + 1)?);
         (k < n).then_some(Route::Vehicle(k))
