@@ -180,19 +180,23 @@ fn socket_floor(vehicles: usize, rounds: usize) -> f64 {
     let frame = [0u8; 60];
     let mut buf = [0u8; 2048];
     let t0 = Instant::now();
+    // In bursts a socket buffer holds (as the turns send them).
+    let burst = |from: &std::net::UdpSocket, to, rx: &std::net::UdpSocket, buf: &mut [u8]| {
+        let mut left = vehicles;
+        while left > 0 {
+            let k = left.min(sitl_sim::turns::MAX_DATAGRAMS_PER_TURN);
+            for _ in 0..k {
+                from.send_to(&frame, to).unwrap();
+            }
+            for _ in 0..k {
+                rx.recv_from(buf).unwrap();
+            }
+            left -= k;
+        }
+    };
     for _ in 0..rounds {
-        for _ in 0..vehicles {
-            a.send_to(&frame, ba).unwrap();
-        }
-        for _ in 0..vehicles {
-            b.recv_from(&mut buf).unwrap();
-        }
-        for _ in 0..vehicles {
-            b.send_to(&frame, aa).unwrap();
-        }
-        for _ in 0..vehicles {
-            a.recv_from(&mut buf).unwrap();
-        }
+        burst(&a, ba, &b, &mut buf);
+        burst(&b, aa, &a, &mut buf);
     }
     t0.elapsed().as_secs_f64()
 }

@@ -146,6 +146,14 @@ fn more_than_one_network_of_vehicles_behind_shared_ports() {
         shared_port: true,
         ..SitlOptions::new(Flavour::Px4)
     };
+    let (m, _) =
+        integration_tests::flights::memory_flight("memory-networks", sc.clone(), o.clone());
+    assert!(
+        m.events
+            .iter()
+            .any(|e| matches!(e, companion::fly::Event::FormationStarted { vehicles: 260 })),
+        "in memory too"
+    );
     let (r, _) = udp_flight("udp-networks", sc, o);
     assert!(
         r.events
