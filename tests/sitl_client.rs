@@ -14,6 +14,16 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+/// The vehicle clock (ms since boot) a message carries, for the streams that carry one.
+fn boot_ms(m: &MavMessage) -> Option<u32> {
+    match m {
+        MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
+        MavMessage::ATTITUDE(a) => Some(a.time_boot_ms),
+        MavMessage::GLOBAL_POSITION_INT(g) => Some(g.time_boot_ms),
+        _ => None,
+    }
+}
+
 /// One received frame.
 #[derive(Clone, Debug)]
 pub struct Rx {
@@ -392,6 +402,30 @@ impl Client {
         last
     }
 
+    /// Waits (up to `secs`) until a heartbeat shows `mode` and returns how long that took on
+    /// the vehicle's own clock: from the first timestamped frame after `mark` to the last one
+    /// before that heartbeat. A loaded host slows the wall clock's view, not the vehicle's.
+    pub fn mode_delay(&self, mark: usize, secs: f64, mode: Mode) -> Option<f64> {
+        self.wait_mode(mark, secs, mode)?;
+        let f = self.flavour();
+        let mut first = None;
+        let mut last = None;
+        for r in self.since(mark) {
+            if matches!(&r.msg, MavMessage::HEARTBEAT(h) if Mode::decode(f, h.custom_mode) == Some(mode))
+            {
+                break;
+            }
+            if let Some(t) = boot_ms(&r.msg) {
+                first.get_or_insert(t);
+                last = Some(t);
+            }
+        }
+        Some(match (first, last) {
+            (Some(a), Some(b)) => f64::from(b.saturating_sub(a)) / 1000.0,
+            _ => 0.0,
+        })
+    }
+
     /// Rate (Hz, vehicle clock) of message `id` from the time_boot_ms it carries, or from
     /// arrival times for messages without one, over the frames since `mark`.
     pub fn rate(&self, mark: usize, id: u32) -> f64 {
@@ -403,12 +437,7 @@ impl Client {
         if rx.len() < 3 {
             return 0.0;
         }
-        let ms = |m: &MavMessage| match m {
-            MavMessage::LOCAL_POSITION_NED(l) => Some(l.time_boot_ms),
-            MavMessage::ATTITUDE(a) => Some(a.time_boot_ms),
-            MavMessage::GLOBAL_POSITION_INT(g) => Some(g.time_boot_ms),
-            _ => None,
-        };
+        let ms = boot_ms;
         let n = (rx.len() - 1) as f64;
         match (ms(&rx[0].msg), ms(&rx[rx.len() - 1].msg)) {
             (Some(a), Some(b)) if b > a => n / (f64::from(b - a) / 1000.0),

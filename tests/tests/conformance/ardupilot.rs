@@ -66,11 +66,15 @@ pub fn ardupilot_guided_takeoff_velocity_timeout_and_land(c: &Client) {
         c.set_mode(Mode::Offboard),
         Some(MavResult::MAV_RESULT_ACCEPTED)
     );
-    // A mode change shows in a heartbeat at once, not at the next 1 Hz slot.
-    let seen = c
-        .wait_mode(m, 0.5, Mode::Offboard)
+    // A mode change shows in a heartbeat at once, not at the next 1 Hz slot (judged on the
+    // vehicle's clock: a loaded host must not fail this).
+    let delay = c
+        .mode_delay(m, 5.0, Mode::Offboard)
         .expect("GUIDED in a heartbeat");
-    let _ = seen;
+    assert!(
+        delay < 0.9,
+        "GUIDED showed {delay:.2} s (vehicle clock) after the ACK"
+    );
     // Set-points while disarmed: nothing moves (beyond the estimator's noise on the ground).
     let before = c.last_position().unwrap();
     c.stream_velocity([1.0, 0.0, -1.0], 10.0, 1.0);
@@ -153,7 +157,13 @@ pub fn ardupilot_guided_takeoff_velocity_timeout_and_land(c: &Client) {
         target_system: c.target.system_id,
         base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
     }));
-    assert!(c.wait_mode(m, 0.5, Mode::Land).is_some());
+    let delay = c
+        .mode_delay(m, 5.0, Mode::Land)
+        .expect("LAND in a heartbeat");
+    assert!(
+        delay < 0.9,
+        "LAND showed {delay:.2} s (vehicle clock) after SET_MODE"
+    );
     c.sleep(1.0);
     assert!(
         c.since(m)
