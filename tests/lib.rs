@@ -27,6 +27,7 @@ pub fn companion_binary() -> PathBuf {
 
 pub mod autopilots;
 pub mod flights;
+pub mod forgery;
 pub mod fuzz;
 pub mod sitl_client;
 

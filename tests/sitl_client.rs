@@ -180,14 +180,7 @@ impl Client {
             let mut seq = 0u8;
             while !stop.load(Ordering::Relaxed) {
                 if let Some(to) = *peer.lock().unwrap() {
-                    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                        custom_mode: 0,
-                        mavtype: MavType::MAV_TYPE_GCS,
-                        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                        base_mode: MavModeFlag::empty(),
-                        system_status: MavState::MAV_STATE_ACTIVE,
-                        mavlink_version: 3,
-                    });
+                    let hb = proto::autopilot::gcs_heartbeat();
                     let h = MavHeader {
                         system_id: 255,
                         component_id: 191,

@@ -50,19 +50,12 @@ fn lockstep_scale(root: &Path) {
         let sc = Scenario::from_file(open_field(root, n, 20.0), Path::new("open.toml")).unwrap();
         let (mut walls, mut speed) = (Vec::new(), Vec::new());
         for k in 0..3 {
-            let out = std::env::temp_dir().join(format!("fly-scale-{}-{k}", std::process::id()));
             let mut o = SitlOptions::new(Flavour::Px4);
             o.lockstep = true;
             o.shared_port = true;
-            let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
-            fo.sitl = Some(o);
-            let rt = companion::fly::runtime(&fo).unwrap();
-            let t0 = Instant::now();
-            let r = rt.block_on(fly(fo)).unwrap();
-            let wall = t0.elapsed().as_secs_f64();
+            let (wall, sim, _) = timed_flight(&sc, o, &format!("scale-{k}"));
             walls.push(wall);
-            speed.push(r.sitl.as_ref().map_or(f64::NAN, |s| s.sim_time_s) / wall);
-            let _ = std::fs::remove_dir_all(&out);
+            speed.push(sim / wall);
         }
         let m = percentile(walls, 0.5);
         let x = percentile(speed, 0.5);
@@ -170,6 +163,21 @@ fn load_100(root: &Path, seconds: f64) {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// One flight of `sc` against the bundled SITL as `o` says, on the runtime `fly` would use:
+/// (wall s, sim s, whether the goal was reached).
+fn timed_flight(sc: &Scenario, o: SitlOptions, name: &str) -> (f64, f64, bool) {
+    let out = std::env::temp_dir().join(format!("fly-{name}-{}", std::process::id()));
+    let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
+    fo.sitl = Some(o);
+    let rt = companion::fly::runtime(&fo).unwrap();
+    let t0 = Instant::now();
+    let r = rt.block_on(fly(fo)).unwrap();
+    let wall = t0.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&out);
+    let sim = r.sitl.as_ref().map_or(f64::NAN, |s| s.sim_time_s);
+    (wall, sim, r.summary.reached_goal)
+}
+
 /// The socket floor of a lock-stepped flight: `rounds` control periods in each of which
 /// `vehicles` telemetry datagrams go one way and as many set-points come back, on one thread
 /// over loopback, with nothing computed. That is what a step really needs.
@@ -210,22 +218,14 @@ fn lockstep_narrow_passage(root: &Path) {
     for (name, loss, jitter_ms) in [("no faults", 0.0, 0), ("loss 0.05, jitter 20 ms", 0.05, 20)] {
         let (mut walls, mut speed) = (Vec::new(), Vec::new());
         for k in 0..5 {
-            let out = std::env::temp_dir().join(format!("fly-lockstep-{}-{k}", std::process::id()));
             let mut o = SitlOptions::new(Flavour::Px4);
             o.lockstep = true;
             o.faults.loss = loss;
             o.faults.jitter = Duration::from_millis(jitter_ms);
-            let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
-            fo.sitl = Some(o);
-            let rt = companion::fly::runtime(&fo).unwrap();
-            let t0 = Instant::now();
-            let r = rt.block_on(fly(fo)).unwrap();
-            let wall = t0.elapsed().as_secs_f64();
-            let sim = r.sitl.as_ref().map_or(f64::NAN, |s| s.sim_time_s);
+            let (wall, sim, reached) = timed_flight(&sc, o, &format!("lockstep-{k}"));
             walls.push(wall);
             speed.push(sim / wall);
-            assert!(r.summary.reached_goal);
-            let _ = std::fs::remove_dir_all(&out);
+            assert!(reached);
         }
         let m = percentile(walls.clone(), 0.5);
         medians.push(m);

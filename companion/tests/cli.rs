@@ -402,6 +402,21 @@ fn bad_flags_are_named_and_exit_2_without_a_panic() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
 }
 
+/// `companion fly SCENARIO --sitl --in-memory` into `out`, with `extra` flags.
+fn fly_in_memory(scenario: &str, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "fly",
+        scenario,
+        "--sitl",
+        "--in-memory",
+        "--out",
+        out.to_str().unwrap(),
+        "--no-plots",
+    ];
+    args.extend_from_slice(extra);
+    companion(&args)
+}
+
 #[test]
 fn a_bad_signing_key_is_named_with_its_file_and_rule() {
     let out = tmp("bad-key");
@@ -414,17 +429,8 @@ fn a_bad_signing_key_is_named_with_its_file_and_rule() {
         (short.to_str().unwrap(), "64 hexadecimal digits"),
         (zero.to_str().unwrap(), "zero"),
     ] {
-        let o = companion(&[
-            "fly",
-            &repo("configs/narrow-passage.toml"),
-            "--sitl",
-            "--in-memory",
-            "--out",
-            out.to_str().unwrap(),
-            "--no-plots",
-            "--signing-key",
-            file,
-        ]);
+        let np = repo("configs/narrow-passage.toml");
+        let o = fly_in_memory(&np, &out, &["--signing-key", file]);
         let err = stderr(&o);
         assert_eq!(o.status.code(), Some(2), "{file}: {err}");
         assert!(err.contains("--signing-key") && err.contains(file), "{err}");
@@ -438,15 +444,7 @@ fn a_bad_signing_key_is_named_with_its_file_and_rule() {
         "[mission]\nsigning_key = \"missing.key\"\n",
         None,
     );
-    let o = companion(&[
-        "fly",
-        sc.to_str().unwrap(),
-        "--sitl",
-        "--in-memory",
-        "--out",
-        out.to_str().unwrap(),
-        "--no-plots",
-    ]);
+    let o = fly_in_memory(sc.to_str().unwrap(), &out, &[]);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
@@ -454,15 +452,7 @@ fn a_bad_signing_key_is_named_with_its_file_and_rule() {
         "{err}"
     );
     std::fs::write(out.join("missing.key"), "5a".repeat(32)).unwrap();
-    let o = companion(&[
-        "fly",
-        sc.to_str().unwrap(),
-        "--sitl",
-        "--in-memory",
-        "--out",
-        out.to_str().unwrap(),
-        "--no-plots",
-    ]);
+    let o = fly_in_memory(sc.to_str().unwrap(), &out, &[]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();

@@ -15,17 +15,6 @@ const GCS: MavHeader = MavHeader {
     sequence: 0,
 };
 
-fn gcs_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
-}
-
 /// A command each kind of sender asks with, so its answer tells who was heard.
 fn request(command: MavCmd) -> MavMessage {
     MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
@@ -97,8 +86,11 @@ fn only_correctly_signed_frames_are_acted_on() {
             start.elapsed() < Duration::from_secs(120),
             "no answer from sitl-sim"
         );
-        sock.send_to(&ours.frame(now(), GCS, &gcs_heartbeat()), &to)
-            .unwrap();
+        sock.send_to(
+            &ours.frame(now(), GCS, &proto::autopilot::gcs_heartbeat()),
+            &to,
+        )
+        .unwrap();
         receive(&mut acks, &mut heard, &mut verifier);
     }
     // Forgers: 20 unsigned requests, 20 signed with another key.

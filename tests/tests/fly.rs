@@ -8,6 +8,7 @@ use integration_tests::flights::{
     assert_safe, carries, flying_at_end, memory_flight, memory_flight_with, narrow_passage,
     out_dir, tapped, trajectory, worst_deviation,
 };
+use integration_tests::forgery;
 use integration_tests::repo_path;
 use proto::Scenario;
 use proto::autopilot::Flavour;
@@ -392,72 +393,22 @@ fn after_a_stall_buffered_samples_are_not_answered_as_fresh() {
     );
 }
 
-fn forged(sys: u8, seq: u8, msg: &mavlink::dialects::ardupilotmega::MavMessage) -> Vec<u8> {
-    let h = mavlink::MavHeader {
-        system_id: u32::from(sys),
-        component_id: 1,
-        sequence: seq,
-    };
-    proto::wire::frame(h, msg)
-}
-
-fn forged_position(t_ms: u32, x: f32) -> mavlink::dialects::ardupilotmega::MavMessage {
-    mavlink::dialects::ardupilotmega::MavMessage::LOCAL_POSITION_NED(
-        mavlink::dialects::ardupilotmega::LOCAL_POSITION_NED_DATA {
-            time_boot_ms: t_ms,
-            x,
-            y: 0.0,
-            z: -5.0,
-            ..Default::default()
-        },
-    )
-}
-
-fn forged_loiter_heartbeat() -> mavlink::dialects::ardupilotmega::MavMessage {
-    use mavlink::dialects::ardupilotmega::*;
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: Mode_loiter(),
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
-}
-
-#[allow(non_snake_case)]
-fn Mode_loiter() -> u32 {
-    proto::autopilot::Mode::Loiter.encode(Flavour::Px4).unwrap()
-}
-
 #[test]
 fn a_vehicle_sent_to_hold_as_it_falls_silent_and_then_lost_ends_nothing() {
     // The leader dies at 18 s, but one more heartbeat of it arrives at 18.5 s (as when its
     // last heartbeat trails its last position): at 21 s it has no position yet is still heard,
     // so it is sent to hold; at 21.5 s it is lost, and the hold command is never answered.
     // That unanswered command is no start-up failure: the other four finish.
-    use mavlink::dialects::ardupilotmega::*;
     let sc = narrow_passage();
     let mut o = SitlOptions::new(Flavour::Px4);
     o.kill = vec![(2, Duration::from_secs(18))];
-    let offboard = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: proto::autopilot::Mode::Offboard
-            .encode(Flavour::Px4)
-            .unwrap(),
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    });
+    let offboard = forgery::px4_armed_heartbeat(proto::autopilot::Mode::Offboard);
     let own: std::net::SocketAddr = "127.0.0.1:40003".parse().unwrap();
     let inject = vec![(
         Duration::from_millis(18_500),
         own,
         2,
-        forged(3, 0, &offboard),
+        forgery::frame(3, 0, &offboard),
     )];
     let (r, out) = memory_flight_with(
         "held-then-lost",
@@ -492,11 +443,11 @@ fn forged_frames_change_nothing_and_are_counted() {
     for k in 0..250u32 {
         let t = Duration::from_millis(15_000 + 20 * u64::from(k));
         let msg = if k % 50 == 0 {
-            forged_loiter_heartbeat()
+            forgery::loiter_heartbeat()
         } else {
-            forged_position(15_000 + 20 * k, -3.0)
+            forgery::position(15_000 + 20 * k, -3.0)
         };
-        inject.push((t, elsewhere, 2, forged(3, k as u8, &msg)));
+        inject.push((t, elsewhere, 2, forgery::frame(3, k as u8, &msg)));
     }
     let (r, out) = memory_flight_with(
         "forge-elsewhere",
@@ -527,11 +478,11 @@ fn forged_frames_change_nothing_and_are_counted() {
     // Each 5 ms after a true sample, stamped with its own (newer) time.
     let at = |k: u32| 16_005 + 20 * k;
     let wild = [
-        forged_position(at(0), 1e30),
-        forged_position(at(1), f32::NAN),
-        forged_position(at(2), 1000.0),
-        forged_position(4_000_000_000, 0.0),
-        forged_loiter_heartbeat(),
+        forgery::position(at(0), 1e30),
+        forgery::position(at(1), f32::NAN),
+        forgery::position(at(2), 1000.0),
+        forgery::position(4_000_000_000, 0.0),
+        forgery::loiter_heartbeat(),
     ];
     let inject = wild
         .iter()
@@ -541,7 +492,7 @@ fn forged_frames_change_nothing_and_are_counted() {
                 Duration::from_millis(u64::from(at(k))),
                 own,
                 2,
-                forged(3, 200 + k as u8, m),
+                forgery::frame(3, 200 + k as u8, m),
             )
         })
         .collect();

@@ -5,8 +5,8 @@
 use companion::fly::harness::{Direction, Hooks, fly_in_memory_with};
 use companion::fly::{Outcome, SitlOptions};
 use integration_tests::flights::*;
-use mavlink::dialects::ardupilotmega::*;
-use proto::autopilot::{Flavour, Mode};
+use integration_tests::forgery;
+use proto::autopilot::Flavour;
 use proto::signing::{Key, Signer, Stamp};
 use std::cell::RefCell;
 use std::net::SocketAddr;
@@ -26,37 +26,8 @@ fn timing(out: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap()
 }
 
-fn loiter_heartbeat() -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: Mode::Loiter.encode(Flavour::Px4).unwrap(),
-        mavtype: MavType::MAV_TYPE_QUADROTOR,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    })
-}
-
-fn position(t_ms: u32, x: f32) -> MavMessage {
-    MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-        time_boot_ms: t_ms,
-        x,
-        z: -5.0,
-        ..Default::default()
-    })
-}
-
 /// Vehicle 2 (system 3) as the SITL addresses it in memory: the forger spoofs this source.
 const OWN: &str = "127.0.0.1:40003";
-
-fn header(seq: u8) -> mavlink::MavHeader {
-    mavlink::MavHeader {
-        system_id: 3,
-        component_id: 1,
-        sequence: seq,
-    }
-}
 
 #[test]
 fn a_signed_flight_flies_as_an_unsigned_one_and_every_frame_checks() {
@@ -119,13 +90,13 @@ fn forgers_without_the_key_and_replayers_change_nothing_and_are_counted() {
     for k in 0..100u32 {
         let t = Duration::from_millis(18_000 + 20 * u64::from(k));
         let msg = if k % 25 == 0 {
-            loiter_heartbeat()
+            forgery::loiter_heartbeat()
         } else {
-            position(18_000 + 20 * k, -3.0)
+            forgery::position(18_000 + 20 * k, -3.0)
         };
-        inject.push((t, own, 2, proto::wire::frame(header(k as u8), &msg)));
+        inject.push((t, own, 2, forgery::frame(3, k as u8, &msg)));
         let stamp = Stamp::of_unix_us(proto::clock::unix_us()).after(t);
-        let forged = wrong.frame(stamp, header(k as u8), &msg);
+        let forged = wrong.frame(stamp, forgery::header(3, k as u8), &msg);
         inject.push((t + Duration::from_millis(5), own, 2, forged));
     }
     let replay_at = Duration::from_secs(22);
