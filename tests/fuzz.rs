@@ -263,6 +263,7 @@ pub fn flight_core() -> FlightCore {
         tlog: false,
         signing_key: None,
         quiet_streams: false,
+        soak: None,
     };
     FlightCore::new(&sc, specs, opts).unwrap()
 }

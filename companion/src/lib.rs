@@ -9,3 +9,4 @@ pub mod sim;
 pub mod simulate;
 pub mod stepper;
 pub mod sweep;
+pub mod timing;

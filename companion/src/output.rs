@@ -73,11 +73,36 @@ impl RunWriter {
         commands: &[Command],
         world: &World,
     ) -> Result<StepMetrics> {
+        self.record_every(true, step, t, ids, states, commands, world)
+    }
+
+    /// A soak's course changes ends: the formation error is measured toward the new goal.
+    pub fn set_goal(&mut self, goal: Vec2) {
+        self.goal = goal;
+    }
+
+    /// Like [`RunWriter::record_ids`]; the rows are written only when `write` (a long run's
+    /// decimated trajectory), while the metrics and the summary see every sample.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record_every(
+        &mut self,
+        write: bool,
+        step: u64,
+        t: f64,
+        ids: impl IntoIterator<Item = usize>,
+        states: &[UavState],
+        commands: &[Command],
+        world: &World,
+    ) -> Result<StepMetrics> {
         let reconf = commands
             .iter()
             .filter(|c| c.terms.reconfiguration_active())
             .count();
         let m = StepMetrics::compute(states, self.goal, &self.params, reconf);
+        self.acc.add(t, states, &m, world);
+        if !write {
+            return Ok(m);
+        }
         for ((i, s), id) in states.iter().enumerate().zip(ids) {
             let active = commands
                 .get(i)
@@ -98,7 +123,6 @@ impl RunWriter {
             m.order,
             m.reconfiguration_active
         )?;
-        self.acc.add(t, states, &m, world);
         Ok(m)
     }
 

@@ -34,6 +34,10 @@ pub struct Stepper {
     positions: Vec<Vec2>,
     speeds: Vec<Vec2>,
     step: u64,
+    /// The step the current goal was set at.
+    leg_start: u64,
+    /// A lower speed limit for now (a soak's turn at an end of the course).
+    speed_cap: Option<f64>,
 }
 
 impl Stepper {
@@ -61,6 +65,8 @@ impl Stepper {
             positions: Vec::new(),
             speeds: Vec::new(),
             step: 0,
+            leg_start: 0,
+            speed_cap: None,
         }
     }
 
@@ -71,6 +77,20 @@ impl Stepper {
 
     pub fn goal(&self) -> Vec2 {
         self.goal
+    }
+
+    /// Slows every command to `cap` (m/s) until it is lifted with `None`: uniform scaling keeps
+    /// the behaviour stack's and the safety filter's directions, and vehicles that lag their
+    /// references stay closer to them while the formation turns through itself.
+    pub fn set_speed_cap(&mut self, cap: Option<f64>) {
+        self.speed_cap = cap;
+    }
+
+    /// Turns the run toward another goal, with `run.max_steps` again to reach it: a soak's
+    /// next leg.
+    pub fn set_goal(&mut self, goal: Vec2) {
+        self.goal = goal;
+        self.leg_start = self.step;
     }
 
     pub fn world(&self) -> &World {
@@ -118,7 +138,7 @@ impl Stepper {
     pub fn end(&self, states: &[UavState]) -> Option<StepEnd> {
         if self.leader_at_goal(states) {
             Some(StepEnd::Reached)
-        } else if self.step >= self.max_steps {
+        } else if self.step - self.leg_start >= self.max_steps {
             Some(StepEnd::StepLimit)
         } else {
             None
@@ -142,7 +162,10 @@ impl Stepper {
                         c.u = u;
                     }
                 }
-                for (s, c) in states.iter_mut().zip(commands.iter()) {
+                for (s, c) in states.iter_mut().zip(commands.iter_mut()) {
+                    if let Some(cap) = self.speed_cap {
+                        c.u = proto::geom::saturate(c.u, cap);
+                    }
                     s.advance(c.u, self.dt);
                 }
             }
@@ -155,11 +178,68 @@ impl Stepper {
                         self.positions.extend(states.iter().map(|s| s.p));
                         c.u = safety.apply_one(i, &self.positions, c.u, &self.world);
                     }
+                    if let Some(cap) = self.speed_cap {
+                        c.u = proto::geom::saturate(c.u, cap);
+                    }
                     states[i].advance(c.u, self.dt);
                     commands.push(c);
                 }
             }
         }
         self.step += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The soak course is flyable both ways: forward, a dwell at the goal, back to the start
+    /// centre, six legs, every one reached, no pair inside r_a and no wall touched.
+    #[test]
+    fn the_soak_course_flies_back_and_forth() {
+        let sc = Scenario::load(std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/soak.toml"
+        )))
+        .unwrap();
+        let mut st = Stepper::new(&sc);
+        let mut states: Vec<UavState> = sc
+            .start_positions(1)
+            .unwrap()
+            .into_iter()
+            .map(UavState::at)
+            .collect();
+        let mut cmds = Vec::new();
+        let (mut min_pair, mut min_clear) = (f64::INFINITY, f64::INFINITY);
+        for leg in 0..6 {
+            st.set_goal(if leg % 2 == 0 {
+                sc.goal
+            } else {
+                sc.start_center
+            });
+            let mut k = 0;
+            while st.step(&mut states, &mut cmds).is_ok() {
+                k += 1;
+                if leg == 0 && k < 200 {
+                    continue; // the start spread is tighter than r_a
+                }
+                for i in 0..states.len() {
+                    min_clear = min_clear.min(sc.world.clearance(states[i].p));
+                    for j in 0..i {
+                        min_pair = min_pair.min((states[i].p - states[j].p).norm());
+                    }
+                }
+            }
+            assert!(
+                st.leader_at_goal(&states),
+                "leg {leg} not reached in {k} steps"
+            );
+            for _ in 0..250 {
+                st.advance(&mut states, &mut cmds);
+            }
+        }
+        assert!(min_pair > sc.params.r_a, "closest pair {min_pair}");
+        assert!(min_clear > 0.0, "least clearance {min_clear}");
     }
 }

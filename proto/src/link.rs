@@ -3,7 +3,6 @@
 //! statistics. A pure state machine: messages and `now` in, messages out, no clock, no IO.
 
 use crate::autopilot::{AUTOPILOT_COMPONENT, Flavour, Mode};
-use crate::seq::SeqTracker;
 use crate::vehicle_clock::{Dated, VehicleClock};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
@@ -84,7 +83,8 @@ struct InFlight {
     attempts: u8,
 }
 
-/// Counters for the timing report.
+/// Counters for the timing report (the message timing itself is the caller's: sequence
+/// numbers and inter-arrivals of every message id).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LinkStats {
     pub frames: u64,
@@ -92,8 +92,6 @@ pub struct LinkStats {
     pub unknown_frames: u64,
     pub heartbeats: u64,
     pub telemetry: u64,
-    /// The vehicle's sequence numbers: lost, duplicated and late frames.
-    pub seq: SeqTracker,
     /// Telemetry samples that arrived with an older `time_boot_ms` than the newest seen.
     pub reordered: u64,
     /// Telemetry samples dropped because a value was NaN or infinite.
@@ -106,8 +104,6 @@ pub struct LinkStats {
     /// Heartbeats whose mode or arming differed from what the link believes and were not (yet)
     /// confirmed by the next one.
     pub unconfirmed_heartbeats: u64,
-    /// Arrival times of the vehicle's telemetry (the caller's clock), for inter-arrival statistics.
-    pub telemetry_arrivals: Vec<Duration>,
 }
 
 /// What a message changed, for the caller's log and state machines.
@@ -169,8 +165,7 @@ impl VehicleLink {
         header.system_id == u32::from(self.system_id) && header.component_id == AUTOPILOT_COMPONENT
     }
 
-    fn note_frame(&mut self, now: Duration, header: &MavHeader) {
-        self.stats.seq.observe(header.sequence);
+    fn note_frame(&mut self, now: Duration) {
         self.last_heard = Some(now);
     }
 
@@ -179,7 +174,7 @@ impl VehicleLink {
     pub fn handle_unknown(&mut self, now: Duration, header: &MavHeader) {
         if self.is_ours(header) {
             self.stats.unknown_frames += 1;
-            self.note_frame(now, header);
+            self.note_frame(now);
         }
     }
 
@@ -195,7 +190,7 @@ impl VehicleLink {
             return;
         }
         self.stats.frames += 1;
-        self.note_frame(now, header);
+        self.note_frame(now);
         match msg {
             MavMessage::HEARTBEAT(hb) => {
                 self.stats.heartbeats += 1;
@@ -241,7 +236,6 @@ impl VehicleLink {
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
                 self.stats.telemetry += 1;
-                self.stats.telemetry_arrivals.push(now);
                 let vals = [p.x, p.y, p.z, p.vx, p.vy, p.vz];
                 if vals.iter().any(|v| !v.is_finite()) {
                     self.stats.non_finite += 1;
@@ -524,7 +518,7 @@ mod tests {
     }
 
     #[test]
-    fn sequence_gaps_and_reordering_are_counted() {
+    fn late_samples_are_dropped_and_fresh_ones_age() {
         let mut l = VehicleLink::new(3, Some(Flavour::ArduPilot));
         let mut ev = Vec::new();
         let pos = |t| {
@@ -537,7 +531,6 @@ mod tests {
         l.handle(Duration::ZERO, &hdr(250), &pos(100), &mut ev);
         l.handle(Duration::from_millis(20), &hdr(253), &pos(120), &mut ev);
         l.handle(Duration::from_millis(40), &hdr(2), &pos(110), &mut ev);
-        assert_eq!(l.stats.seq.lost, 2 + 4);
         assert_eq!(l.stats.reordered, 1);
         assert_eq!(l.telemetry.unwrap().time_boot_ms, 120);
         assert!(

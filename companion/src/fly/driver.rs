@@ -2,7 +2,7 @@
 //! files. Every decision is the core's; this only moves bytes and says what time it is.
 
 use super::event::Outcome;
-use super::flight::{CoreOptions, FlightCore};
+use super::flight::{CoreOptions, FlightCore, SoakRun};
 use super::outbox::{Output, Transmit};
 use super::record::FlightRecord;
 use super::spec::VehicleSpec;
@@ -45,6 +45,8 @@ pub struct FlyOptions {
     /// Turn off the streams the companion never reads; `None`: on with the bundled SITL, off
     /// for real vehicles (whose link a ground station may share).
     pub quiet_streams: Option<bool>,
+    /// Fly the course back and forth for this long (`companion soak`).
+    pub soak: Option<SoakRun>,
 }
 
 impl FlyOptions {
@@ -62,6 +64,7 @@ impl FlyOptions {
             in_memory: false,
             signing_key: None,
             quiet_streams: None,
+            soak: None,
         }
     }
 
@@ -85,6 +88,64 @@ pub struct FlyReport {
     pub port_map: String,
     /// Every event but the samples, in order.
     pub events: Vec<super::event::Event>,
+    /// A soak's verdict on its thresholds.
+    pub verdict: Option<crate::timing::verdict::Verdict>,
+}
+
+impl FlyReport {
+    pub(super) fn new(
+        f: super::record::Finished,
+        port_map: String,
+        #[cfg(feature = "sitl")] sitl: Option<sitl_sim::Summary>,
+    ) -> Self {
+        Self {
+            outcome: f.outcome,
+            summary: f.summary,
+            #[cfg(feature = "sitl")]
+            sitl,
+            port_map,
+            events: f.events,
+            verdict: f.verdict,
+        }
+    }
+}
+
+/// Shows a soak's progress on stderr: one line rewritten in place on a terminal, a log line
+/// every ten seconds otherwise.
+pub(super) struct ProgressLine {
+    tty: bool,
+    next: Instant,
+}
+
+impl ProgressLine {
+    pub(super) fn new() -> Self {
+        use std::io::IsTerminal;
+        Self {
+            tty: std::io::stderr().is_terminal(),
+            next: Instant::now(),
+        }
+    }
+
+    pub(super) fn show(&mut self, rec: &FlightRecord) {
+        let now = Instant::now();
+        if now < self.next {
+            return;
+        }
+        let line = rec.progress.line();
+        if self.tty {
+            eprint!("\r{line}\x1b[K");
+            self.next = now + Duration::from_millis(500);
+        } else {
+            tracing::info!("{line}");
+            self.next = now + Duration::from_secs(10);
+        }
+    }
+
+    pub(super) fn done(&self) {
+        if self.tty {
+            eprintln!();
+        }
+    }
 }
 
 /// The flight's clock: wall time, or the in-process SITL's sim time.
@@ -254,7 +315,7 @@ async fn send_packed(
     sockets: &[Arc<UdpSocket>],
     pending: &mut VecDeque<Transmit>,
     limit: usize,
-    rec: &mut FlightRecord,
+    core: &mut FlightCore,
     trigger: Option<Instant>,
 ) -> u64 {
     let mut sent = 0;
@@ -274,7 +335,7 @@ async fn send_packed(
             }
         }
         if let (true, Some(at)) = (t.setpoint, trigger) {
-            rec.latency(t.vehicle, at.elapsed().as_secs_f64() * 1e6);
+            core.record_latency(t.vehicle, at.elapsed().as_micros() as u64);
         }
         dest = Some(key);
         packer.push(&t.bytes);
@@ -373,6 +434,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             tlog: true,
             signing_key: opts.signing_key.clone(),
             quiet_streams: opts.quiet_streams(),
+            soak: opts.soak,
         },
     )
     .with_context(|| format!("{}: field `vehicles`", sc.source.display()))?;
@@ -396,7 +458,16 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
         .collect();
     drop(tx);
-    let mut rec = FlightRecord::create(sc, &opts.out, specs.len())?;
+    let links = core.endpoints().len();
+    let real_time = {
+        #[cfg(feature = "sitl")]
+        let r = opts.sitl.as_ref().is_none_or(|s| !s.lockstep);
+        #[cfg(not(feature = "sitl"))]
+        let r = true;
+        r
+    };
+    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), links, real_time)?;
+    let mut progress = opts.soak.is_some().then(ProgressLine::new);
 
     let ctrl_c = tokio::signal::ctrl_c();
     tokio::pin!(ctrl_c);
@@ -429,13 +500,15 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         let taking_turns = false;
         if !taking_turns {
             datagrams_sent +=
-                send_packed(&sockets, &mut pending, usize::MAX, &mut rec, trigger).await;
+                send_packed(&sockets, &mut pending, usize::MAX, &mut core, trigger).await;
         }
         rec.flush_tlog(&mut core)?;
         if rec.outcome().is_some() {
             break;
         }
-        if Instant::now() >= next_progress {
+        if let Some(p) = &mut progress {
+            p.show(&rec);
+        } else if Instant::now() >= next_progress {
             next_progress = Instant::now() + Duration::from_secs(1);
             let leader = core
                 .leader_position()
@@ -457,7 +530,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         if let Some(t) = turns.as_mut() {
             if my_turn {
                 let k = sitl_sim::turns::MAX_DATAGRAMS_PER_TURN;
-                datagrams_sent += send_packed(&sockets, &mut pending, k, &mut rec, trigger).await;
+                datagrams_sent += send_packed(&sockets, &mut pending, k, &mut core, trigger).await;
                 // More to send at this instant: the sim must not move its clock yet.
                 let deadline = if pending.is_empty() {
                     deadline
@@ -511,7 +584,10 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         r.abort();
     }
     tracing::debug!(datagrams = datagrams_sent, "sent");
-    let (outcome, summary, events) = rec.finish(
+    if let Some(p) = &progress {
+        p.done();
+    }
+    let finished = rec.finish(
         &mut core,
         sc,
         opts.seed,
@@ -523,12 +599,10 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         Some(r) => Some(r.stop().await),
         None => None,
     };
-    Ok(FlyReport {
-        outcome,
-        summary,
+    Ok(FlyReport::new(
+        finished,
+        map,
         #[cfg(feature = "sitl")]
         sitl,
-        port_map: map,
-        events,
-    })
+    ))
 }

@@ -19,6 +19,8 @@ pub enum Outcome {
     Failed(String),
     /// `run.max_steps` control steps flown without reaching the goal.
     StepLimit,
+    /// A soak flew its duration or its laps.
+    Completed,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -101,6 +103,18 @@ pub enum Event {
         states: Vec<UavState>,
         commands: Vec<Command>,
     },
+    /// A soak's leg ended at one end of the course; the formation re-forms there, then turns.
+    LegDone {
+        leg: u64,
+        t: f64,
+    },
+    /// A soak's next leg begins toward `goal`.
+    LegStarted {
+        leg: u64,
+        goal: proto::Vec2,
+    },
+    /// One message-timing window closed.
+    Window(Box<crate::timing::WindowReport>),
     Finished(Outcome),
 }
 
@@ -172,6 +186,11 @@ impl fmt::Display for Event {
             ),
             Event::Failed(why) => write!(f, "error: {why}"),
             Event::Sample { step, t, .. } => write!(f, "step {step} at {t:.2} s"),
+            Event::LegDone { leg, t } => write!(f, "leg {leg} done at {t:.1} s: re-forming"),
+            Event::LegStarted { leg, goal } => {
+                write!(f, "leg {leg} toward ({:.1}, {:.1})", goal.x, goal.y)
+            }
+            Event::Window(w) => write!(f, "timing window {} closed at {:.1} s", w.index, w.end_s),
             Event::Finished(o) => write!(f, "flight finished: {o:?}"),
         }
     }

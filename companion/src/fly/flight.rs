@@ -16,6 +16,7 @@ use super::spec::{HEARTBEAT_PERIOD, Limits, VehicleSpec};
 use super::startup;
 use super::vehicle::{Cx, Fail, State, Timer, Vehicle};
 use crate::stepper::Stepper;
+use crate::timing::{SourceKey, Timing, TimingConfig, WindowReport};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use proto::autopilot::{Mode, gcs_heartbeat};
@@ -63,6 +64,16 @@ pub struct CoreOptions {
     /// (`spec::QUIET_STREAMS`): right for a link of our own, not for one a ground station
     /// shares.
     pub quiet_streams: bool,
+    /// Fly the course back and forth instead of once (`companion soak`).
+    pub soak: Option<SoakRun>,
+}
+
+/// How long a soak flies: its formation flight ends after `duration` or `laps` round trips
+/// (0: no limit), whichever comes first.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SoakRun {
+    pub duration: Duration,
+    pub laps: u64,
 }
 
 pub struct FlightCore {
@@ -76,7 +87,7 @@ pub struct FlightCore {
     pub(super) outcome: Option<Outcome>,
     pub(super) now: Duration,
     wire: WireStats,
-    frames: Vec<(MavHeader, Option<MavMessage>)>,
+    frames: Vec<(MavHeader, Option<MavMessage>, u32)>,
     link_events: Vec<LinkEvent>,
 }
 
@@ -93,19 +104,25 @@ impl FlightCore {
             lim.hb_timeout,
         )?;
         let n = vehicles.len();
+        let cfg = TimingConfig::from_soak(&scenario.soak, scenario.run.dt);
+        let mut timing = Timing::new(cfg, routing.endpoints().len());
+        for v in &vehicles {
+            timing.add_vehicle(v.system_id);
+        }
         let mut timers = Timers::new();
         timers.set(Timer::GcsHeartbeat, Duration::ZERO);
         timers.set(Timer::Connect, lim.connect);
+        timers.set(Timer::Window, timing.deadline());
         Ok(Self {
             out: Outbox::new(
                 routing,
-                n,
+                timing,
                 opts.tlog.then(|| TlogBuffer::new(opts.epoch_us)),
                 opts.signing_key
                     .map(|k| Signing::new(k, SIGNING_LINK_ID, Stamp::of_unix_us(opts.epoch_us))),
             ),
             vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
-            formation: Formation::new(scenario, n),
+            formation: Formation::new(scenario, n, opts.soak),
             stepper: Stepper::new(scenario),
             lim,
             timers,
@@ -166,9 +183,25 @@ impl FlightCore {
         self.out.routing.stats
     }
 
-    /// Flight-clock times of vehicle `i`'s formation set-points.
-    pub fn setpoint_times(&self, i: usize) -> &[Duration] {
-        &self.out.setpoint_times[i]
+    /// The latest time the core was handed.
+    pub fn now(&self) -> Duration {
+        self.now
+    }
+
+    /// The flight's message timing so far.
+    pub fn timing(&self) -> &Timing {
+        &self.out.timing
+    }
+
+    /// Closes the open timing window at `now`: the last, partial one at the end of a run.
+    pub fn close_window(&mut self, now: Duration) -> WindowReport {
+        self.out.timing.close_window(self.now.max(now))
+    }
+
+    /// The wall time from the telemetry that completed a step to vehicle `i`'s set-point
+    /// leaving (the driver measures it; the core has no wall clock).
+    pub fn record_latency(&mut self, i: usize, us: u64) {
+        self.out.timing.latency(i, us);
     }
 
     /// The .tlog bytes recorded since the last call, for the driver to append to its file.
@@ -209,9 +242,12 @@ impl FlightCore {
         let tlog = &mut self.out.tlog;
         let signing = &mut self.out.signing;
         wire::parse_frames(bytes, &mut self.wire, |f| {
-            let (h, m, raw) = match f {
-                Frame::Message(h, m, raw) => (h, Some(m), raw),
-                Frame::Unknown(h, _, raw) => (h, None, raw),
+            let (h, m, id, raw) = match f {
+                Frame::Message(h, m, raw) => {
+                    let id = mavlink::Message::message_id(&m);
+                    (h, Some(m), id, raw)
+                }
+                Frame::Unknown(h, id, raw) => (h, None, id, raw),
             };
             if let Some(t) = tlog.as_mut() {
                 t.record(now, raw);
@@ -222,9 +258,9 @@ impl FlightCore {
             {
                 return;
             }
-            frames.push((h, m));
+            frames.push((h, m, id));
         });
-        for (h, m) in frames.drain(..) {
+        for (h, m, id) in frames.drain(..) {
             let Ok(sys) = u8::try_from(h.system_id) else {
                 self.out.routing.stats.unknown_system += 1;
                 continue;
@@ -241,6 +277,12 @@ impl FlightCore {
                 }
                 Route::UnknownSystem | Route::Foreign => continue,
             };
+            let key = SourceKey {
+                link,
+                system_id: sys,
+                component_id: h.component_id,
+            };
+            self.out.timing.heard(now, key, h.sequence, id);
             match m {
                 Some(m) => self.on_message(i, &h, &m),
                 None => self.vehicles[i].link.handle_unknown(now, &h),
@@ -461,6 +503,16 @@ impl FlightCore {
                 self.maybe_start_formation(false);
             }
             Timer::Liveness(i) => self.liveness(i),
+            Timer::Window => {
+                let w = self.out.timing.close_window(now);
+                self.out.event(Event::Window(Box::new(w)));
+                self.timers.set(Timer::Window, self.out.timing.deadline());
+            }
+            Timer::SoakEnd => {
+                if self.phase == Phase::Formation {
+                    self.finish(Outcome::Completed);
+                }
+            }
         }
     }
 
@@ -513,7 +565,9 @@ impl FlightCore {
             return;
         }
         self.phase = Phase::Ending;
+        self.out.timing.set_checking(false);
         self.timers.clear(Timer::Step);
+        self.timers.clear(Timer::SoakEnd);
         self.timers.clear(Timer::FormationStart);
         self.timers.set(Timer::End, self.now + self.lim.end);
         let land = self.landing();

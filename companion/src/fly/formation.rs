@@ -3,7 +3,7 @@
 
 use super::ending;
 use super::event::{Event, Outcome};
-use super::flight::{FlightCore, Phase};
+use super::flight::{FlightCore, Phase, SoakRun};
 use super::spec::STEP_GRACE;
 use super::vehicle::{State, Timer, Vehicle};
 use crate::stepper::StepEnd;
@@ -25,10 +25,30 @@ pub struct Formation {
     ready_since: Option<Duration>,
     last_commands: Vec<Command>,
     commands: Vec<Command>,
+    soak: Option<Legs>,
 }
 
+/// A soak's legs: goal, then start, then goal..., with a dwell at each end.
+struct Legs {
+    run: SoakRun,
+    dwell: Duration,
+    /// Leg k flies to `ends[k % 2]`.
+    ends: [Vec2; 2],
+    leg: u64,
+    /// At an end, re-forming until then.
+    turn_at: Option<Duration>,
+    /// Turned at an end: slow until then.
+    slow_until: Option<Duration>,
+}
+
+/// After a soak's turn the formation flies through itself to trail the other way: slowly, so
+/// vehicles that lag their references keep r_a (at full speed the bundled PX4 model's came to
+/// 0.21 m of each other at every turn).
+const TURN_SPEED: f64 = 0.2;
+const TURN_SLOW: Duration = Duration::from_secs(15);
+
 impl Formation {
-    pub fn new(scenario: &Scenario, n: usize) -> Self {
+    pub fn new(scenario: &Scenario, n: usize, soak: Option<SoakRun>) -> Self {
         Self {
             setpoints: scenario.file.mission.setpoints,
             leash: scenario.file.mission.tracking_leash_m,
@@ -38,6 +58,14 @@ impl Formation {
             ready_since: None,
             last_commands: Vec::new(),
             commands: Vec::new(),
+            soak: soak.map(|run| Legs {
+                run,
+                dwell: scenario.soak.dwell,
+                ends: [scenario.goal, scenario.start_center],
+                leg: 0,
+                turn_at: None,
+                slow_until: None,
+            }),
         }
     }
 
@@ -90,6 +118,11 @@ impl FlightCore {
         }
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
+        self.out.timing.set_checking(true);
+        if let Some(l) = &self.formation.soak {
+            self.timers
+                .set(Timer::SoakEnd, now.saturating_add(l.run.duration));
+        }
         self.out.event(Event::FormationStarted {
             vehicles: self.vehicles.len(),
         });
@@ -123,7 +156,15 @@ impl FlightCore {
             states: measured.clone(),
             commands: std::mem::take(&mut self.formation.last_commands),
         });
-        match self.stepper.end(&measured) {
+        let at_an_end = self.soak_turn();
+        let end = if at_an_end {
+            None
+        } else {
+            self.stepper.end(&measured)
+        };
+        match end {
+            Some(StepEnd::Reached) if self.formation.soak.is_some() && self.leg_done() => return,
+            Some(StepEnd::Reached) if self.formation.soak.is_some() => {}
             Some(StepEnd::Reached) => {
                 let leader = self.formation.slots[leader_index(measured.len())];
                 self.out.event(Event::LeaderAtGoal {
@@ -157,6 +198,49 @@ impl FlightCore {
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
         self.formation.last_commands = std::mem::replace(&mut self.formation.commands, commands);
+    }
+
+    /// A soak at an end of the course: re-forming until its dwell is over, then the next leg
+    /// begins. Whether the formation is (still) re-forming at an end.
+    fn soak_turn(&mut self) -> bool {
+        let now = self.now;
+        let Some(l) = &mut self.formation.soak else {
+            return false;
+        };
+        if l.slow_until.is_some_and(|t| now >= t) {
+            l.slow_until = None;
+            self.stepper.set_speed_cap(None);
+        }
+        match l.turn_at {
+            Some(t) if now >= t => {
+                l.turn_at = None;
+                l.slow_until = Some(now + TURN_SLOW);
+                let goal = l.ends[(l.leg % 2) as usize];
+                let leg = l.leg;
+                self.stepper.set_goal(goal);
+                self.stepper.set_speed_cap(Some(TURN_SPEED));
+                self.out.event(Event::LegStarted { leg, goal });
+                false
+            }
+            Some(_) => true,
+            None => false,
+        }
+    }
+
+    /// The leader reached this leg's end; returns whether the soak is over (its laps flown).
+    fn leg_done(&mut self) -> bool {
+        let t = (self.now - self.formation.start).as_secs_f64();
+        let Some(l) = &mut self.formation.soak else {
+            return false;
+        };
+        self.out.event(Event::LegDone { leg: l.leg, t });
+        l.leg += 1;
+        if l.run.laps > 0 && l.leg >= 2 * l.run.laps {
+            self.finish(Outcome::Completed);
+            return true;
+        }
+        l.turn_at = Some(self.now + l.dwell);
+        false
     }
 
     /// A vehicle still heard but without a position for the liveness timeout is no longer

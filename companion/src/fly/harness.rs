@@ -6,7 +6,7 @@
 //! earlier of the two deadlines. A run is a function of the scenario, the seed and the options:
 //! the same bytes every time, as fast as the host computes, whatever else the machine does.
 
-use super::driver::{FlyOptions, FlyReport, port_map};
+use super::driver::{FlyOptions, FlyReport, ProgressLine, port_map};
 use super::flight::{CoreOptions, FlightCore};
 use super::outbox::Output;
 use super::record::FlightRecord;
@@ -18,8 +18,9 @@ use sitl_sim::fleet::{Fleet, Route};
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::time::{Duration, Instant};
 
-/// A virtual flight that has not finished after this much flight time is stopped.
-const TIME_LIMIT: Duration = Duration::from_secs(24 * 3600);
+/// A virtual flight that has not finished after this much flight time is stopped (longer
+/// than the longest soak a flag may ask for, a week).
+const TIME_LIMIT: Duration = Duration::from_secs(8 * 24 * 3600);
 /// Where the in-memory vehicles "listen": addresses that never touch a socket.
 const BASE_PORT: u16 = 40_000;
 
@@ -117,10 +118,13 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
             tlog: true,
             signing_key: opts.signing_key.clone(),
             quiet_streams: opts.quiet_streams(),
+            soak: opts.soak,
         },
     )?;
     let map = port_map(&specs, |_| "memory".into());
-    let mut rec = FlightRecord::create(sc, &opts.out, n)?;
+    let links = core.endpoints().len();
+    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), links, false)?;
+    let mut progress = opts.soak.is_some().then(ProgressLine::new);
     let route_of = |to: SocketAddr| -> Option<Route> {
         if shared {
             return Some(Route::Shared(usize::from(
@@ -151,6 +155,9 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         rec.flush_tlog(&mut core)?;
         if rec.outcome().is_some() {
             break;
+        }
+        if let Some(p) = &mut progress {
+            p.show(&rec);
         }
         // What the fleet has for `now` (its answers to what it was just given, too).
         fleet.advance(now);
@@ -201,18 +208,15 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         // The fleet may report a deadline it has just served; time still moves on.
         now = next.max(now + Duration::from_nanos(1));
     }
-    let (outcome, summary, events) = rec.finish(
+    if let Some(p) = &progress {
+        p.done();
+    }
+    let finished = rec.finish(
         &mut core,
         sc,
         opts.seed,
         "virtual",
         wall.elapsed().as_secs_f64(),
     )?;
-    Ok(FlyReport {
-        outcome,
-        summary,
-        sitl: Some(fleet.summary()),
-        port_map: map,
-        events,
-    })
+    Ok(FlyReport::new(finished, map, Some(fleet.summary())))
 }

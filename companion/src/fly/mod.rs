@@ -24,5 +24,5 @@ mod vehicle;
 pub use driver::SitlOptions;
 pub use driver::{FlyOptions, FlyReport, fly, runtime};
 pub use event::{Event, Outcome};
-pub use flight::{CoreOptions, FlightCore, Phase};
+pub use flight::{CoreOptions, FlightCore, Phase, SoakRun};
 pub use spec::VehicleSpec;

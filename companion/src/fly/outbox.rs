@@ -1,9 +1,10 @@
 //! Everything the flight core hands out, in order: datagrams, events and the next deadline;
-//! plus the flight's own record of its traffic (the .tlog bytes and per-vehicle send times),
+//! plus the flight's own record of its traffic (the .tlog bytes and the message timing),
 //! kept in memory for the driver to write.
 
 use super::event::Event;
 use super::routing::Routing;
+use crate::timing::Timing;
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use proto::signing::Signing;
@@ -71,8 +72,8 @@ pub struct Outbox {
     pub routing: Routing,
     pub queue: VecDeque<Output>,
     pub tlog: Option<TlogBuffer>,
-    /// Flight-clock times of each vehicle's formation set-points.
-    pub setpoint_times: Vec<Vec<Duration>>,
+    /// Message timing: every frame heard, and each vehicle's formation set-points.
+    pub timing: Timing,
     /// Signs what is sent and checks what is heard, when the flight has a key.
     pub signing: Option<Signing>,
 }
@@ -80,7 +81,7 @@ pub struct Outbox {
 impl Outbox {
     pub fn new(
         routing: Routing,
-        vehicles: usize,
+        timing: Timing,
         tlog: Option<TlogBuffer>,
         signing: Option<Signing>,
     ) -> Self {
@@ -88,7 +89,7 @@ impl Outbox {
             routing,
             queue: VecDeque::new(),
             tlog,
-            setpoint_times: vec![Vec::new(); vehicles],
+            timing,
             signing,
         }
     }
@@ -133,7 +134,7 @@ impl Outbox {
             t.record(now, &bytes);
         }
         if setpoint {
-            self.setpoint_times[i].push(now);
+            self.timing.sent(now, i);
         }
         self.queue.push_back(Output::Transmit(Transmit {
             link,

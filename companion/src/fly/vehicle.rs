@@ -33,6 +33,10 @@ pub enum Timer {
     Retry(usize),
     /// A vehicle counts as lost unless heard by then.
     Liveness(usize),
+    /// The message-timing window closes.
+    Window,
+    /// A soak's duration is flown.
+    SoakEnd,
 }
 
 /// Before the flavour's start-up: heartbeat, telemetry request, first position.

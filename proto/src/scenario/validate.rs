@@ -14,7 +14,7 @@ pub(super) fn validate(file: ScenarioFile, path: &Path) -> Result<Scenario, Scen
     Validator { path }.validate(file)
 }
 
-struct Validator<'a> {
+pub(super) struct Validator<'a> {
     path: &'a Path,
 }
 
@@ -22,7 +22,7 @@ struct Validator<'a> {
 pub const MAX_UAVS: usize = 5000;
 
 impl Validator<'_> {
-    fn err(&self, field: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
+    pub(super) fn err(&self, field: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
             file: self.path.to_owned(),
             field: field.into(),
@@ -30,7 +30,7 @@ impl Validator<'_> {
         }
     }
 
-    fn positive(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
+    pub(super) fn positive(&self, field: &str, v: f64) -> Result<(), ScenarioError> {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
@@ -73,6 +73,7 @@ impl Validator<'_> {
         let (center, start_positions) = self.start(&file.start, f, u, &world)?;
         self.mission(&file.mission)?;
         self.vehicles(&file.vehicles, f)?;
+        let soak = self.soak(&file.soak, &file.run, &file.mission)?;
 
         let params = Params {
             d: f.d,
@@ -100,6 +101,7 @@ impl Validator<'_> {
             start_positions,
             goal,
             world,
+            soak,
             file,
         })
     }

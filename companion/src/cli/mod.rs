@@ -1,0 +1,4 @@
+//! The subcommands' flags and their glue to the library (the binary's own modules).
+
+pub mod flight;
+pub mod soak;

@@ -1,0 +1,195 @@
+//! Fixed-size latency and interval histograms (HDR): a soak of a day keeps the same few
+//! kilobytes per stream that a flight of a minute does, and percentiles stay within 1 %.
+
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+/// Values above this are counted at it (us): ten minutes.
+const HIGHEST_US: u64 = 600_000_000;
+/// Two significant digits: 1 % resolution in 2 048 counters per histogram.
+const SIGFIG: u8 = 2;
+
+/// A histogram of durations in microseconds, 1 us to ten minutes.
+#[derive(Clone, Debug)]
+pub struct Hist(Histogram<u64>);
+
+impl Default for Hist {
+    fn default() -> Self {
+        Self(
+            Histogram::new_with_bounds(1, HIGHEST_US, SIGFIG)
+                .expect("the bounds are constants that hdrhistogram accepts"),
+        )
+    }
+}
+
+/// Count and percentiles of a histogram, in milliseconds; zeros when empty.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Figures {
+    pub count: u64,
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+    pub mean: f64,
+}
+
+impl Figures {
+    /// The same figures in another unit (e.g. 1e3 for microseconds).
+    pub fn scaled(self, k: f64) -> Self {
+        Self {
+            count: self.count,
+            p50: self.p50 * k,
+            p99: self.p99 * k,
+            p999: self.p999 * k,
+            max: self.max * k,
+            mean: self.mean * k,
+        }
+    }
+}
+
+fn ms(us: u64) -> f64 {
+    us as f64 / 1e3
+}
+
+impl Hist {
+    pub fn record(&mut self, d: Duration) {
+        self.record_us(d.as_micros().min(u128::from(u64::MAX)) as u64);
+    }
+
+    pub fn record_us(&mut self, us: u64) {
+        self.0.saturating_record(us.max(1));
+    }
+
+    pub fn len(&self) -> u64 {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    pub fn quantile(&self, q: f64) -> Duration {
+        Duration::from_micros(self.0.value_at_quantile(q))
+    }
+
+    pub fn figures(&self) -> Figures {
+        if self.0.is_empty() {
+            return Figures::default();
+        }
+        let h = &self.0;
+        Figures {
+            count: h.len(),
+            p50: ms(h.value_at_quantile(0.5)),
+            p99: ms(h.value_at_quantile(0.99)),
+            p999: ms(h.value_at_quantile(0.999)),
+            max: ms(h.max()),
+            mean: h.mean() / 1e3,
+        }
+    }
+
+    /// Adds `other`'s counts (both have the same bounds, so this cannot fail).
+    pub fn merge(&mut self, other: &Hist) {
+        self.0
+            .add(&other.0)
+            .expect("histograms of one kind have the same bounds");
+    }
+
+    pub fn reset(&mut self) {
+        self.0.reset();
+    }
+
+    /// Counts in buckets whose upper edges (ms) grow by `ratio` from 0.01 ms: for figures.
+    pub fn buckets(&self, ratio: f64) -> Vec<[f64; 2]> {
+        if self.0.is_empty() {
+            return Vec::new();
+        }
+        self.0
+            .iter_log(10, ratio)
+            .map(|v| {
+                [
+                    ms(v.value_iterated_to()),
+                    v.count_since_last_iteration() as f64,
+                ]
+            })
+            .collect()
+    }
+}
+
+/// A histogram per window and one for the whole run: the window's is merged into the run's
+/// when the window closes.
+#[derive(Clone, Debug, Default)]
+pub struct Windowed {
+    pub window: Hist,
+    pub run: Hist,
+}
+
+impl Windowed {
+    pub fn record(&mut self, d: Duration) {
+        self.window.record(d);
+    }
+
+    pub fn record_us(&mut self, us: u64) {
+        self.window.record_us(us);
+    }
+
+    /// The window's figures; then the window is folded into the run.
+    pub fn close(&mut self) -> Figures {
+        let f = self.window.figures();
+        self.run.merge(&self.window);
+        self.window.reset();
+        f
+    }
+
+    /// The run's figures including the open window.
+    pub fn run_figures(&self) -> Figures {
+        let mut all = self.run.clone();
+        all.merge(&self.window);
+        all.figures()
+    }
+
+    pub fn run_with_window(&self) -> Hist {
+        let mut all = self.run.clone();
+        all.merge(&self.window);
+        all
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_within_one_percent() {
+        let mut h = Hist::default();
+        for us in 1..=100_000u64 {
+            h.record_us(us);
+        }
+        let f = h.figures();
+        assert_eq!(f.count, 100_000);
+        assert!((f.p50 - 50.0).abs() / 50.0 < 0.01, "{f:?}");
+        assert!((f.p99 - 99.0).abs() / 99.0 < 0.01, "{f:?}");
+        assert!((f.max - 100.0).abs() / 100.0 < 0.01, "{f:?}");
+        assert_eq!(Hist::default().figures(), Figures::default());
+        // An hour saturates at ten minutes instead of failing.
+        h.record(Duration::from_secs(3600));
+        assert!((h.figures().max - 600_000.0).abs() / 600_000.0 < 0.01);
+    }
+
+    #[test]
+    fn windows_fold_into_the_run() {
+        let mut w = Windowed::default();
+        w.record(Duration::from_millis(20));
+        w.record(Duration::from_millis(20));
+        assert_eq!(w.close().count, 2);
+        w.record(Duration::from_millis(500));
+        let f = w.run_figures();
+        assert_eq!(f.count, 3);
+        assert!((f.max - 500.0).abs() < 5.0);
+        assert_eq!(w.close().count, 1);
+        assert_eq!(w.window.len(), 0);
+        assert_eq!(w.run.len(), 3);
+        let b = w.run.buckets(2.0);
+        assert_eq!(b.iter().map(|x| x[1]).sum::<f64>(), 3.0);
+    }
+}

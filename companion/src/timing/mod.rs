@@ -1,0 +1,443 @@
+//! Message timing of a run, for `fly`, `soak` and `monitor`: every message id heard from every
+//! sender and our set-points to every vehicle, per window (one line of timing.jsonl each) and
+//! over the run (timing.json), in fixed-size histograms so a day-long run stays as small as a
+//! minute-long one. Pure: times come in with every call; no clock, no IO.
+
+pub mod hist;
+pub mod stream;
+pub mod verdict;
+
+use hist::{Figures, Windowed};
+use proto::scenario::{Soak, message_name};
+use proto::seq::SeqTracker;
+use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::time::Duration;
+use stream::{Gap, Stream, StreamRun, StreamWindow};
+
+/// Senders tracked; frames from more (a flood of forged system ids on a monitored link) are
+/// only counted.
+pub const MAX_SOURCES: usize = 1024;
+/// Gaps kept, with their times, for the run's timeline; later ones are only counted.
+pub const GAP_LOG: usize = 10_000;
+
+/// Who sent a frame: the link (socket) it came in on and its MAVLink system and component.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct SourceKey {
+    pub link: usize,
+    pub system_id: u8,
+    pub component_id: u8,
+}
+
+/// How a run's timing is judged and cut.
+#[derive(Clone, Debug)]
+pub struct TimingConfig {
+    pub window: Duration,
+    /// A gap of a stream without a fixed limit: an inter-arrival over this many medians.
+    pub gap_factor: f64,
+    /// Fixed gap limits by message id.
+    pub max_gaps: BTreeMap<u32, Duration>,
+    /// The control period our set-points should keep (their jitter is |interval - dt|).
+    pub dt: Duration,
+}
+
+impl TimingConfig {
+    pub fn from_soak(soak: &Soak, dt: f64) -> Self {
+        Self {
+            window: soak.window,
+            gap_factor: soak.gap_factor,
+            max_gaps: soak
+                .streams
+                .iter()
+                .filter_map(|r| r.max_gap.map(|g| (r.id, g)))
+                .collect(),
+            dt: Duration::from_secs_f64(dt),
+        }
+    }
+}
+
+struct Source {
+    key: SourceKey,
+    seq: SeqTracker,
+    /// `seq` and `frames` when the window began.
+    mark: (SeqTracker, u64),
+    frames: u64,
+    streams: BTreeMap<u32, Stream>,
+}
+
+/// Our set-points to one vehicle.
+struct Sent {
+    system_id: u8,
+    stream: Stream,
+    jitter: Windowed,
+    latency: Windowed,
+}
+
+/// A gap of one stream, for the timeline.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GapEvent {
+    /// `system S` (with `link L` when there are several), and `set-points to system S`.
+    pub source: String,
+    pub message: String,
+    #[serde(flatten)]
+    pub gap: Gap,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SourceWindow {
+    #[serde(flatten)]
+    pub key: SourceKey,
+    pub frames: u64,
+    pub lost: u64,
+    pub duplicates: u64,
+    pub late: u64,
+    /// Lost / (received + lost), by sequence number.
+    pub loss: f64,
+    pub streams: Vec<StreamWindow>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SentWindow {
+    pub system_id: u8,
+    #[serde(flatten)]
+    pub stream: StreamWindow,
+    pub jitter_ms: Figures,
+    /// Wall time from the telemetry that completed a step to its set-point leaving (ms).
+    pub latency_ms: Figures,
+}
+
+/// One window: a line of timing.jsonl.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WindowReport {
+    pub index: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Whether the whole window lay in the judged part of the run (a soak's formation flight).
+    pub checked: bool,
+    /// Resident memory of the process at the window's end (KiB); the writer fills it in.
+    #[serde(default)]
+    pub rss_kib: Option<u64>,
+    pub sources: Vec<SourceWindow>,
+    pub setpoints: Vec<SentWindow>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SourceRun {
+    #[serde(flatten)]
+    pub key: SourceKey,
+    pub frames: u64,
+    pub seq: SeqTotals,
+    pub streams: Vec<StreamRun>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SeqTotals {
+    pub lost: u64,
+    pub duplicates: u64,
+    pub late: u64,
+}
+
+impl From<SeqTracker> for SeqTotals {
+    fn from(s: SeqTracker) -> Self {
+        Self {
+            lost: s.lost,
+            duplicates: s.duplicates,
+            late: s.reordered,
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SentRun {
+    pub system_id: u8,
+    #[serde(flatten)]
+    pub stream: StreamRun,
+    pub jitter_ms: Figures,
+    pub latency_ms: Figures,
+    /// Inter-arrival and latency histograms, `[upper edge ms, count]`, for the figures.
+    pub interval_buckets: Vec<[f64; 2]>,
+    pub latency_buckets: Vec<[f64; 2]>,
+}
+
+/// The whole run, for timing.json.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunTiming {
+    pub window_s: f64,
+    pub windows: u64,
+    pub end_s: f64,
+    pub sources: Vec<SourceRun>,
+    pub untracked_source_frames: u64,
+    pub setpoints: Vec<SentRun>,
+    pub gaps: Vec<GapEvent>,
+    pub gaps_not_logged: u64,
+}
+
+pub struct Timing {
+    cfg: TimingConfig,
+    sources: Vec<Source>,
+    index: FxHashMap<SourceKey, usize>,
+    links: usize,
+    untracked: u64,
+    sent: Vec<Sent>,
+    window_start: Duration,
+    windows: u64,
+    checking: bool,
+    /// Checking was on for all of the open window so far.
+    window_checked: bool,
+    gaps: Vec<GapEvent>,
+    gaps_not_logged: u64,
+}
+
+fn label(key: SourceKey, links: usize) -> String {
+    if links > 1 {
+        format!("system {} (link {})", key.system_id, key.link)
+    } else {
+        format!("system {}", key.system_id)
+    }
+}
+
+fn name_of(id: u32) -> &'static str {
+    message_name(id).unwrap_or("unknown id")
+}
+
+impl Timing {
+    /// `links`: how many sockets frames come in on (sources are named with theirs when > 1).
+    pub fn new(cfg: TimingConfig, links: usize) -> Self {
+        Self {
+            cfg,
+            sources: Vec::new(),
+            index: FxHashMap::default(),
+            links,
+            untracked: 0,
+            sent: Vec::new(),
+            window_start: Duration::ZERO,
+            windows: 0,
+            checking: false,
+            window_checked: false,
+            gaps: Vec::new(),
+            gaps_not_logged: 0,
+        }
+    }
+
+    /// Tracks our set-points to a vehicle; returns its index for [`Timing::sent`].
+    pub fn add_vehicle(&mut self, system_id: u8) -> usize {
+        let f = self.cfg.gap_factor;
+        self.sent.push(Sent {
+            system_id,
+            stream: Stream::new(0, "set-point", None, f),
+            jitter: Windowed::default(),
+            latency: Windowed::default(),
+        });
+        self.sent.len() - 1
+    }
+
+    fn log_gap(&mut self, source: String, message: &str, gap: Gap) {
+        if self.gaps.len() < GAP_LOG {
+            self.gaps.push(GapEvent {
+                source,
+                message: message.to_owned(),
+                gap,
+            });
+        } else {
+            self.gaps_not_logged += 1;
+        }
+    }
+
+    /// One frame heard (a known message id or not: both carry a sequence number).
+    pub fn heard(&mut self, now: Duration, key: SourceKey, seq: u8, msg_id: u32) {
+        let k = match self.index.get(&key) {
+            Some(&k) => k,
+            None if self.sources.len() < MAX_SOURCES => {
+                self.index.insert(key, self.sources.len());
+                self.sources.push(Source {
+                    key,
+                    seq: SeqTracker::new(),
+                    mark: (SeqTracker::new(), 0),
+                    frames: 0,
+                    streams: BTreeMap::new(),
+                });
+                self.sources.len() - 1
+            }
+            None => {
+                self.untracked += 1;
+                return;
+            }
+        };
+        let s = &mut self.sources[k];
+        s.seq.observe(seq);
+        s.frames += 1;
+        let (fixed, factor) = (self.cfg.max_gaps.get(&msg_id).copied(), self.cfg.gap_factor);
+        let stream = s
+            .streams
+            .entry(msg_id)
+            .or_insert_with(|| Stream::new(msg_id, name_of(msg_id), fixed, factor));
+        if let Some(gap) = stream.arrive(now) {
+            let name = stream.name;
+            self.log_gap(label(key, self.links), name, gap);
+        }
+    }
+
+    /// A set-point sent to vehicle `v` (the index [`Timing::add_vehicle`] gave).
+    pub fn sent(&mut self, now: Duration, v: usize) {
+        let dt = self.cfg.dt;
+        let s = &mut self.sent[v];
+        let prev = s.stream.last_arrival();
+        if let Some(gap) = s.stream.arrive(now) {
+            let src = format!("set-points to system {}", s.system_id);
+            self.log_gap(src, "set-point", gap);
+        }
+        if let Some(p) = prev {
+            let interval = now.saturating_sub(p);
+            let jitter = interval.abs_diff(dt);
+            self.sent[v].jitter.record(jitter);
+        }
+    }
+
+    /// Telemetry-to-set-point latency of one set-point to vehicle `v` (wall time, us).
+    pub fn latency(&mut self, v: usize, us: u64) {
+        self.sent[v].latency.record_us(us);
+    }
+
+    /// Whether what follows is judged (a soak judges its formation flight, not the start-up).
+    pub fn set_checking(&mut self, on: bool) {
+        if on != self.checking {
+            self.checking = on;
+            self.window_checked = false;
+        }
+    }
+
+    /// When the open window ends.
+    pub fn deadline(&self) -> Duration {
+        self.window_start + self.cfg.window
+    }
+
+    /// Closes the open window at `now` (its deadline, or earlier at the end of a run).
+    pub fn close_window(&mut self, now: Duration) -> WindowReport {
+        let start = self.window_start;
+        let full = now >= self.deadline();
+        let sources = self
+            .sources
+            .iter_mut()
+            .map(|s| {
+                let (m, frames0) = s.mark;
+                let (lost, frames) = (s.seq.lost - m.lost.min(s.seq.lost), s.frames - frames0);
+                let w = SourceWindow {
+                    key: s.key,
+                    frames,
+                    lost,
+                    duplicates: s.seq.duplicates - m.duplicates,
+                    late: s.seq.reordered - m.reordered,
+                    loss: if frames + lost > 0 {
+                        lost as f64 / (frames + lost) as f64
+                    } else {
+                        0.0
+                    },
+                    streams: s
+                        .streams
+                        .values_mut()
+                        .map(|st| st.close_window(start, now))
+                        .collect(),
+                };
+                s.mark = (s.seq, s.frames);
+                w
+            })
+            .collect();
+        let setpoints = self
+            .sent
+            .iter_mut()
+            .map(|s| SentWindow {
+                system_id: s.system_id,
+                stream: s.stream.close_window(start, now),
+                jitter_ms: s.jitter.close(),
+                latency_ms: s.latency.close(),
+            })
+            .collect();
+        let w = WindowReport {
+            index: self.windows,
+            start_s: start.as_secs_f64(),
+            end_s: now.as_secs_f64(),
+            checked: self.window_checked && self.checking && full,
+            rss_kib: None,
+            sources,
+            setpoints,
+        };
+        self.windows += 1;
+        self.window_start = now;
+        self.window_checked = self.checking;
+        w
+    }
+
+    /// The run up to `end`, including the open window.
+    pub fn run(&self, end: Duration) -> RunTiming {
+        let mut gaps = self.gaps.clone();
+        let mut not_logged = self.gaps_not_logged;
+        for s in &self.sources {
+            for st in s.streams.values() {
+                if let Some(g) = st.open_gap(end) {
+                    if gaps.len() < GAP_LOG {
+                        gaps.push(GapEvent {
+                            source: label(s.key, self.links),
+                            message: st.name.to_owned(),
+                            gap: g,
+                        });
+                    } else {
+                        not_logged += 1;
+                    }
+                }
+            }
+        }
+        gaps.sort_by(|a, b| a.gap.start_s.total_cmp(&b.gap.start_s));
+        RunTiming {
+            window_s: self.cfg.window.as_secs_f64(),
+            windows: self.windows,
+            end_s: end.as_secs_f64(),
+            sources: self
+                .sources
+                .iter()
+                .map(|s| SourceRun {
+                    key: s.key,
+                    frames: s.frames,
+                    seq: s.seq.into(),
+                    streams: s.streams.values().map(|st| st.run(end)).collect(),
+                })
+                .collect(),
+            untracked_source_frames: self.untracked,
+            setpoints: self
+                .sent
+                .iter()
+                .map(|s| SentRun {
+                    system_id: s.system_id,
+                    stream: s.stream.run(end),
+                    jitter_ms: s.jitter.run_figures(),
+                    latency_ms: s.latency.run_figures(),
+                    interval_buckets: s.stream.inter.run_with_window().buckets(1.25),
+                    latency_buckets: s.latency.run_with_window().buckets(1.25),
+                })
+                .collect(),
+            gaps,
+            gaps_not_logged: not_logged,
+        }
+    }
+
+    /// The stream of message `msg_id` from `key`, if heard.
+    pub fn stream(&self, key: SourceKey, msg_id: u32) -> Option<&Stream> {
+        let k = *self.index.get(&key)?;
+        self.sources[k].streams.get(&msg_id)
+    }
+
+    /// Sequence counters of `key` over the run.
+    pub fn seq(&self, key: SourceKey) -> Option<SeqTracker> {
+        self.index.get(&key).map(|&k| self.sources[k].seq)
+    }
+
+    /// Our set-points to vehicle `v`: the stream, its jitter and latency over the run.
+    pub fn sent_figures(&self, v: usize) -> (&Stream, Figures, Figures) {
+        let s = &self.sent[v];
+        (&s.stream, s.jitter.run_figures(), s.latency.run_figures())
+    }
+
+    pub fn config(&self) -> &TimingConfig {
+        &self.cfg
+    }
+}
