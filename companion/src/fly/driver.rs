@@ -458,7 +458,6 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
         .collect();
     drop(tx);
-    let links = core.endpoints().len();
     let real_time = {
         #[cfg(feature = "sitl")]
         let r = opts.sitl.as_ref().is_none_or(|s| !s.lockstep);
@@ -466,7 +465,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
         let r = true;
         r
     };
-    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), links, real_time)?;
+    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), real_time)?;
     let mut progress = opts.soak.is_some().then(ProgressLine::new);
 
     let ctrl_c = tokio::signal::ctrl_c();

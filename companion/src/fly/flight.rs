@@ -105,7 +105,7 @@ impl FlightCore {
         )?;
         let n = vehicles.len();
         let cfg = TimingConfig::from_soak(&scenario.soak, scenario.run.dt);
-        let mut timing = Timing::new(cfg, routing.endpoints().len());
+        let mut timing = Timing::new(cfg);
         for v in &vehicles {
             timing.add_vehicle(v.system_id);
         }

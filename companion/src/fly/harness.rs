@@ -122,8 +122,7 @@ pub fn fly_in_memory_with(opts: &FlyOptions, hooks: Hooks<'_>) -> Result<FlyRepo
         },
     )?;
     let map = port_map(&specs, |_| "memory".into());
-    let links = core.endpoints().len();
-    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), links, false)?;
+    let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), false)?;
     let mut progress = opts.soak.is_some().then(ProgressLine::new);
     let route_of = |to: SocketAddr| -> Option<Route> {
         if shared {

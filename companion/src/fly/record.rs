@@ -71,7 +71,7 @@ impl Progress {
                         .as_ref()
                         .is_none_or(|(r, _)| st.rate_hz < *r)
                 {
-                    let who = format!("system {} {}", s.key.system_id, st.name);
+                    let who = format!("{} {}", s.name, st.name);
                     self.worst_rate = Some((st.rate_hz, who));
                 }
                 self.longest_gap_ms = self.longest_gap_ms.max(st.max_gap_ms);
@@ -106,16 +106,10 @@ pub struct FlightRecord {
 }
 
 impl FlightRecord {
-    /// `soak`: the soak's record (rotated .tlog, decimated trajectory, a verdict); `links`:
-    /// the flight's sockets; `latency_judged`: whether the flight clock is wall time, so the
+    /// `soak`: the soak's record (rotated .tlog, decimated trajectory, a verdict);
+    /// `latency_judged`: whether the flight clock is wall time, so the
     /// telemetry-to-set-point latency is judged.
-    pub fn create(
-        sc: &Scenario,
-        out: &Path,
-        soak: bool,
-        links: usize,
-        latency_judged: bool,
-    ) -> Result<Self> {
+    pub fn create(sc: &Scenario, out: &Path, soak: bool, latency_judged: bool) -> Result<Self> {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
         let writer = RunWriter::create(out, &sc.params, sc.goal, sc.run.start_window_s)?;
         crate::simulate::write_scenario_copy(sc, out)?;
@@ -141,7 +135,7 @@ impl FlightRecord {
             soak: sc.soak.clone(),
             tlog: Tlog::create(out, "flight", max, keep)?,
             jsonl: BufWriter::new(jsonl),
-            judge: soak.then(|| Judge::new(&sc.soak, latency_judged, links)),
+            judge: soak.then(|| Judge::new(&sc.soak, latency_judged)),
             every,
             closest: f64::INFINITY,
             steps: 0,

@@ -88,6 +88,8 @@ pub struct GapEvent {
 pub struct SourceWindow {
     #[serde(flatten)]
     pub key: SourceKey,
+    /// `system S`, with `(link L)` when two links carry that system id.
+    pub name: String,
     pub frames: u64,
     pub lost: u64,
     pub duplicates: u64,
@@ -126,6 +128,7 @@ pub struct WindowReport {
 pub struct SourceRun {
     #[serde(flatten)]
     pub key: SourceKey,
+    pub name: String,
     pub frames: u64,
     pub seq: SeqTotals,
     pub streams: Vec<StreamRun>,
@@ -155,8 +158,7 @@ pub struct SentRun {
     pub stream: StreamRun,
     pub jitter_ms: Figures,
     pub latency_ms: Figures,
-    /// Inter-arrival and latency histograms, `[upper edge ms, count]`, for the figures.
-    pub interval_buckets: Vec<[f64; 2]>,
+    /// The latency histogram, `[upper edge ms, count]` (the intervals' is the stream's).
     pub latency_buckets: Vec<[f64; 2]>,
 }
 
@@ -177,7 +179,6 @@ pub struct Timing {
     cfg: TimingConfig,
     sources: Vec<Source>,
     index: FxHashMap<SourceKey, usize>,
-    links: usize,
     untracked: u64,
     sent: Vec<Sent>,
     window_start: Duration,
@@ -189,26 +190,16 @@ pub struct Timing {
     gaps_not_logged: u64,
 }
 
-fn label(key: SourceKey, links: usize) -> String {
-    if links > 1 {
-        format!("system {} (link {})", key.system_id, key.link)
-    } else {
-        format!("system {}", key.system_id)
-    }
-}
-
 fn name_of(id: u32) -> &'static str {
     message_name(id).unwrap_or("unknown id")
 }
 
 impl Timing {
-    /// `links`: how many sockets frames come in on (sources are named with theirs when > 1).
-    pub fn new(cfg: TimingConfig, links: usize) -> Self {
+    pub fn new(cfg: TimingConfig) -> Self {
         Self {
             cfg,
             sources: Vec::new(),
             index: FxHashMap::default(),
-            links,
             untracked: 0,
             sent: Vec::new(),
             window_start: Duration::ZERO,
@@ -230,6 +221,24 @@ impl Timing {
             latency: Windowed::default(),
         });
         self.sent.len() - 1
+    }
+
+    /// `system S`, with the link when another link carries the same system id (networks of
+    /// 250 behind shared ports), and the component when it is not the autopilot.
+    fn label(&self, key: SourceKey) -> String {
+        let mut s = format!("system {}", key.system_id);
+        if key.component_id != proto::autopilot::AUTOPILOT_COMPONENT {
+            s.push_str(&format!(" component {}", key.component_id));
+        }
+        let twins = self
+            .sources
+            .iter()
+            .filter(|o| o.key.system_id == key.system_id && o.key.link != key.link)
+            .count();
+        if twins > 0 {
+            s.push_str(&format!(" (link {})", key.link));
+        }
+        s
     }
 
     fn log_gap(&mut self, source: String, message: &str, gap: Gap) {
@@ -274,7 +283,8 @@ impl Timing {
             .or_insert_with(|| Stream::new(msg_id, name_of(msg_id), fixed, factor));
         if let Some(gap) = stream.arrive(now) {
             let name = stream.name;
-            self.log_gap(label(key, self.links), name, gap);
+            let source = self.label(key);
+            self.log_gap(source, name, gap);
         }
     }
 
@@ -316,14 +326,17 @@ impl Timing {
     pub fn close_window(&mut self, now: Duration) -> WindowReport {
         let start = self.window_start;
         let full = now >= self.deadline();
+        let names: Vec<String> = self.sources.iter().map(|s| self.label(s.key)).collect();
         let sources = self
             .sources
             .iter_mut()
-            .map(|s| {
+            .zip(names)
+            .map(|(s, name)| {
                 let (m, frames0) = s.mark;
                 let (lost, frames) = (s.seq.lost - m.lost.min(s.seq.lost), s.frames - frames0);
                 let w = SourceWindow {
                     key: s.key,
+                    name,
                     frames,
                     lost,
                     duplicates: s.seq.duplicates - m.duplicates,
@@ -377,7 +390,7 @@ impl Timing {
                 if let Some(g) = st.open_gap(end) {
                     if gaps.len() < GAP_LOG {
                         gaps.push(GapEvent {
-                            source: label(s.key, self.links),
+                            source: self.label(s.key),
                             message: st.name.to_owned(),
                             gap: g,
                         });
@@ -397,6 +410,7 @@ impl Timing {
                 .iter()
                 .map(|s| SourceRun {
                     key: s.key,
+                    name: self.label(s.key),
                     frames: s.frames,
                     seq: s.seq.into(),
                     streams: s.streams.values().map(|st| st.run(end)).collect(),
@@ -411,7 +425,6 @@ impl Timing {
                     stream: s.stream.run(end),
                     jitter_ms: s.jitter.run_figures(),
                     latency_ms: s.latency.run_figures(),
-                    interval_buckets: s.stream.inter.run_with_window().buckets(1.25),
                     latency_buckets: s.latency.run_with_window().buckets(1.25),
                 })
                 .collect(),

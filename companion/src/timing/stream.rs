@@ -58,6 +58,8 @@ pub struct StreamRun {
     pub gap_threshold_ms: Option<f64>,
     pub gaps: u64,
     pub longest_gaps: Vec<Gap>,
+    /// The inter-arrival histogram, `[upper edge ms, count]` in buckets 25 % apart.
+    pub inter_buckets: Vec<[f64; 2]>,
 }
 
 #[derive(Clone, Debug)]
@@ -216,6 +218,7 @@ impl Stream {
             gap_threshold_ms: self.threshold.map(|t| t.as_secs_f64() * 1e3),
             gaps,
             longest_gaps: longest,
+            inter_buckets: self.inter.run_with_window().buckets(1.25),
         }
     }
 }

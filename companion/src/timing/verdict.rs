@@ -111,13 +111,12 @@ pub struct Judge {
     accs: Vec<Acc>,
     windows: u64,
     latency: bool,
-    links: usize,
 }
 
 impl Judge {
     /// `latency`: whether telemetry-to-set-point latency is judged (not when the flight clock
-    /// is virtual and latency is not wall time). `links`: sockets, for naming senders.
-    pub fn new(soak: &Soak, latency: bool, links: usize) -> Self {
+    /// is virtual and latency is not wall time).
+    pub fn new(soak: &Soak, latency: bool) -> Self {
         let mut accs = Vec::new();
         for r in &soak.streams {
             if let Some(hz) = r.min_rate_hz {
@@ -153,7 +152,6 @@ impl Judge {
             accs,
             windows: 0,
             latency,
-            links,
         }
     }
 
@@ -163,7 +161,7 @@ impl Judge {
         }
         self.windows += 1;
         for s in &w.sources {
-            let who = || super::label(s.key, self.links);
+            let who = || s.name.clone();
             for a in &mut self.accs {
                 match a.kind {
                     Kind::Loss => a.judge(s.loss, who, w.start_s),
