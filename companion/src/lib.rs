@@ -3,6 +3,7 @@
 
 pub mod fly;
 pub mod metrics;
+pub mod monitor;
 pub mod output;
 pub mod report;
 pub mod sim;

@@ -30,6 +30,9 @@ enum Command {
     /// stream's timing against the scenario's [soak] thresholds: exit 0 pass, 1 fail, 2 bad
     /// input.
     Soak(Box<cli::soak::SoakArgs>),
+    /// Listen to MAVLink links without commanding anything and judge every stream's timing
+    /// (a GCS heartbeat only with --heartbeat): exit 0 pass, 1 fail, 2 bad input.
+    Monitor(cli::monitor::MonitorArgs),
     /// Run a scenario in the offline simulator (eq. 1 at dt) and write a run directory.
     Simulate {
         /// Scenario file (TOML).
@@ -150,6 +153,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Fly(args) => fly(*args),
         Command::Soak(args) => cli::soak::soak(*args),
+        Command::Monitor(args) => cli::monitor::monitor(args),
         Command::Report { run_dir } => {
             report(&run_dir)?;
             Ok(ExitCode::SUCCESS)

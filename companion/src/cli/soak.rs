@@ -29,7 +29,7 @@ pub struct SoakArgs {
     flight: FlightArgs,
 }
 
-fn parse_duration(s: &str) -> Result<Duration, String> {
+pub fn parse_duration(s: &str) -> Result<Duration, String> {
     let d = match s.parse::<f64>() {
         Ok(secs) if secs.is_finite() && secs > 0.0 => Duration::from_secs_f64(secs),
         Ok(_) => return Err(format!("`{s}` must be a positive time")),
@@ -61,12 +61,7 @@ pub fn soak(a: SoakArgs) -> Result<ExitCode> {
         return Ok(ExitCode::from(2));
     }
     let mut pass = true;
-    let laps = r
-        .events
-        .iter()
-        .filter(|e| matches!(e, companion::fly::Event::LegDone { .. }))
-        .count() as f64
-        / 2.0;
+    let laps = r.legs as f64 / 2.0;
     println!(
         "soak: {:.0} s of formation flight, {laps:.1} laps, {}",
         r.summary.sim_time_s,

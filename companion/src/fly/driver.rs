@@ -90,6 +90,8 @@ pub struct FlyReport {
     pub events: Vec<super::event::Event>,
     /// A soak's verdict on its thresholds.
     pub verdict: Option<crate::timing::verdict::Verdict>,
+    /// A soak's legs flown (a lap is two).
+    pub legs: u64,
 }
 
 impl FlyReport {
@@ -106,19 +108,20 @@ impl FlyReport {
             port_map,
             events: f.events,
             verdict: f.verdict,
+            legs: f.legs,
         }
     }
 }
 
-/// Shows a soak's progress on stderr: one line rewritten in place on a terminal, a log line
-/// every ten seconds otherwise.
-pub(super) struct ProgressLine {
+/// Shows a long run's progress on stderr: one line rewritten in place on a terminal, a log
+/// line every ten seconds otherwise.
+pub(crate) struct ProgressLine {
     tty: bool,
     next: Instant,
 }
 
 impl ProgressLine {
-    pub(super) fn new() -> Self {
+    pub(crate) fn new() -> Self {
         use std::io::IsTerminal;
         Self {
             tty: std::io::stderr().is_terminal(),
@@ -127,11 +130,16 @@ impl ProgressLine {
     }
 
     pub(super) fn show(&mut self, rec: &FlightRecord) {
+        if Instant::now() >= self.next {
+            self.show_line(&rec.progress().line());
+        }
+    }
+
+    pub(crate) fn show_line(&mut self, line: &str) {
         let now = Instant::now();
         if now < self.next {
             return;
         }
-        let line = rec.progress.line();
         if self.tty {
             eprint!("\r{line}\x1b[K");
             self.next = now + Duration::from_millis(500);
@@ -141,7 +149,7 @@ impl ProgressLine {
         }
     }
 
-    pub(super) fn done(&self) {
+    pub(crate) fn done(&self) {
         if self.tty {
             eprintln!();
         }
@@ -150,7 +158,7 @@ impl ProgressLine {
 
 /// The flight's clock: wall time, or the in-process SITL's sim time.
 #[derive(Clone, Debug)]
-enum Clock {
+pub(crate) enum Clock {
     Wall {
         start: Instant,
     },
@@ -159,7 +167,7 @@ enum Clock {
 }
 
 impl Clock {
-    fn now(&self) -> Duration {
+    pub(crate) fn now(&self) -> Duration {
         match self {
             Clock::Wall { start } => start.elapsed(),
             #[cfg(feature = "sitl")]
@@ -177,7 +185,7 @@ impl Clock {
 
     /// The wall instant to wake at for flight-time `deadline`. Sim time moves on its own, so
     /// a sim clock is looked at again every millisecond.
-    fn wake_at(&self, deadline: Duration) -> Instant {
+    pub(crate) fn wake_at(&self, deadline: Duration) -> Instant {
         let now = Instant::now();
         match self {
             Clock::Wall { start } => start
@@ -191,17 +199,22 @@ impl Clock {
     }
 }
 
-struct Datagram {
-    link: usize,
-    from: SocketAddr,
-    bytes: Vec<u8>,
+pub(crate) struct Datagram {
+    pub link: usize,
+    pub from: SocketAddr,
+    pub bytes: Vec<u8>,
     /// Wall instant of receipt, for latency.
-    at: Instant,
+    pub at: Instant,
     /// Flight-clock time of receipt.
-    t: Duration,
+    pub t: Duration,
 }
 
-async fn read_loop(link: usize, sock: Arc<UdpSocket>, clock: Clock, tx: mpsc::Sender<Datagram>) {
+pub(crate) async fn read_loop(
+    link: usize,
+    sock: Arc<UdpSocket>,
+    clock: Clock,
+    tx: mpsc::Sender<Datagram>,
+) {
     let mut buf = vec![0u8; 65_536];
     loop {
         match sock.recv_from(&mut buf).await {
@@ -269,7 +282,7 @@ pub fn port_map(specs: &[VehicleSpec], local: impl Fn(usize) -> String) -> Strin
     s
 }
 
-async fn bind(ep: Endpoint) -> Result<UdpSocket> {
+pub(crate) async fn bind(ep: Endpoint) -> Result<UdpSocket> {
     let addr = match ep {
         Endpoint::UdpIn(a) => a,
         Endpoint::UdpOut(a) => {

@@ -565,7 +565,7 @@ impl FlightCore {
             return;
         }
         self.phase = Phase::Ending;
-        self.out.timing.set_checking(false);
+        self.out.timing.set_checking(self.now, false);
         self.timers.clear(Timer::Step);
         self.timers.clear(Timer::SoakEnd);
         self.timers.clear(Timer::FormationStart);

@@ -118,7 +118,7 @@ impl FlightCore {
         }
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
-        self.out.timing.set_checking(true);
+        self.out.timing.set_checking(now, true);
         if let Some(l) = &self.formation.soak {
             self.timers
                 .set(Timer::SoakEnd, now.saturating_add(l.run.duration));

@@ -8,91 +8,22 @@ use super::timing::VehicleTiming;
 use super::tlog::Tlog;
 use crate::metrics::{RunEnd, Summary};
 use crate::output::RunWriter;
-use crate::timing::WindowReport;
-use crate::timing::verdict::{Judge, Verdict};
+use crate::timing::log::{Progress, WindowLog, rss_kib};
+use crate::timing::verdict::Verdict;
 use anyhow::{Context, Result};
 use proto::Scenario;
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// Events kept in memory for the caller (tests read them); later ones are only logged.
 const EVENTS_KEPT: usize = 10_000;
 
-/// Resident memory of this process (KiB), where the OS tells it.
-pub fn rss_kib() -> Option<u64> {
-    let s = std::fs::read_to_string("/proc/self/statm").ok()?;
-    let pages: u64 = s.split_whitespace().nth(1)?.parse().ok()?;
-    Some(pages * 4)
-}
-
-/// The latest figures for a progress line.
-#[derive(Clone, Debug, Default)]
-pub struct Progress {
-    pub t_s: f64,
-    pub legs: u64,
-    /// Lowest rate of a judged stream in the last window: (Hz, who).
-    pub worst_rate: Option<(f64, String)>,
-    /// Longest gap of any stream so far (ms).
-    pub longest_gap_ms: f64,
-    /// Highest telemetry-to-set-point p99 in the last window (ms).
-    pub latency_p99_ms: f64,
-    pub rss_kib: Option<u64>,
-}
-
-impl Progress {
-    pub fn line(&self) -> String {
-        let laps = self.legs as f64 / 2.0;
-        let rate = match &self.worst_rate {
-            Some((hz, who)) => format!("{hz:.1} Hz ({who})"),
-            None => "-".into(),
-        };
-        format!(
-            "t {:.0} s  laps {laps:.1}  worst rate {rate}  longest gap {:.0} ms  latency p99 {:.2} ms  rss {} KiB",
-            self.t_s,
-            self.longest_gap_ms,
-            self.latency_p99_ms,
-            self.rss_kib.map_or("-".into(), |k| k.to_string())
-        )
-    }
-
-    fn window(&mut self, w: &WindowReport, soak: &proto::scenario::Soak) {
-        self.t_s = w.end_s;
-        self.rss_kib = w.rss_kib;
-        self.worst_rate = None;
-        for s in &w.sources {
-            for st in &s.streams {
-                let judged = soak.rule(st.id).is_some_and(|r| r.min_rate_hz.is_some());
-                if judged
-                    && st.due
-                    && self
-                        .worst_rate
-                        .as_ref()
-                        .is_none_or(|(r, _)| st.rate_hz < *r)
-                {
-                    let who = format!("{} {}", s.name, st.name);
-                    self.worst_rate = Some((st.rate_hz, who));
-                }
-                self.longest_gap_ms = self.longest_gap_ms.max(st.max_gap_ms);
-            }
-        }
-        self.latency_p99_ms = w
-            .setpoints
-            .iter()
-            .map(|s| s.latency_ms.p99)
-            .fold(0.0, f64::max);
-    }
-}
-
 pub struct FlightRecord {
     out: PathBuf,
     writer: RunWriter,
     world: proto::World,
-    soak: proto::scenario::Soak,
     tlog: Tlog,
-    jsonl: BufWriter<File>,
-    judge: Option<Judge>,
+    log: WindowLog,
     /// Write a trajectory row every this many steps (the metrics see every step).
     every: u64,
     closest: f64,
@@ -100,7 +31,6 @@ pub struct FlightRecord {
     /// Flight time of the last sample (s).
     last_t: f64,
     outcome: Option<Outcome>,
-    pub progress: Progress,
     /// Every event but the samples and windows, in order, up to [`EVENTS_KEPT`].
     pub events: Vec<Event>,
 }
@@ -118,9 +48,6 @@ impl FlightRecord {
         } else {
             (u64::MAX, 1)
         };
-        let jsonl_path = out.join("timing.jsonl");
-        let jsonl = File::create(&jsonl_path)
-            .with_context(|| format!("cannot create {}", jsonl_path.display()))?;
         let every = if soak {
             (sc.soak.trajectory_every.as_secs_f64() / sc.run.dt)
                 .round()
@@ -132,16 +59,13 @@ impl FlightRecord {
             out: out.to_owned(),
             writer,
             world: sc.world.clone(),
-            soak: sc.soak.clone(),
             tlog: Tlog::create(out, "flight", max, keep)?,
-            jsonl: BufWriter::new(jsonl),
-            judge: soak.then(|| Judge::new(&sc.soak, latency_judged)),
+            log: WindowLog::create(out, &sc.soak, soak.then_some(latency_judged))?,
             every,
             closest: f64::INFINITY,
             steps: 0,
             last_t: 0.0,
             outcome: None,
-            progress: Progress::default(),
             events: Vec::new(),
         })
     }
@@ -170,20 +94,23 @@ impl FlightRecord {
                 self.steps = step;
                 self.last_t = t;
             }
-            Event::Window(w) => self.window(*w)?,
+            Event::Window(w) => self.log.window(*w)?,
             e => {
                 match &e {
                     Event::Failed(_) | Event::Left { .. } | Event::Unconfirmed { .. } => {
                         tracing::warn!("{e}")
                     }
                     Event::Finished(o) => self.outcome = Some(o.clone()),
+                    // A soak's legs are counted, not kept: a day flies thousands.
                     Event::LegStarted { goal, .. } => {
                         self.writer.set_goal(*goal);
-                        tracing::info!("{e}")
+                        tracing::info!("{e}");
+                        return Ok(());
                     }
                     Event::LegDone { .. } => {
-                        self.progress.legs += 1;
-                        tracing::info!("{e}")
+                        self.log.progress.legs += 1;
+                        tracing::info!("{e}");
+                        return Ok(());
                     }
                     _ => tracing::info!("{e}"),
                 }
@@ -195,17 +122,8 @@ impl FlightRecord {
         Ok(())
     }
 
-    fn window(&mut self, mut w: WindowReport) -> Result<()> {
-        w.rss_kib = rss_kib();
-        serde_json::to_writer(&mut self.jsonl, &w)?;
-        self.jsonl
-            .write_all(b"\n")
-            .context("cannot write timing.jsonl")?;
-        if let Some(j) = &mut self.judge {
-            j.window(&w);
-        }
-        self.progress.window(&w, &self.soak);
-        Ok(())
+    pub fn progress(&self) -> &Progress {
+        &self.log.progress
     }
 
     pub fn outcome(&self) -> Option<&Outcome> {
@@ -238,8 +156,7 @@ impl FlightRecord {
         self.flush_tlog(core)?;
         self.tlog.flush()?;
         let last = core.close_window(Duration::ZERO);
-        self.window(last)?;
-        self.jsonl.flush().context("cannot write timing.jsonl")?;
+        self.log.window(last)?;
         let outcome = self
             .outcome
             .clone()
@@ -258,7 +175,7 @@ impl FlightRecord {
             .map(|i| VehicleTiming::of(core, i))
             .collect();
         let run = core.timing().run(core.now());
-        let verdict = self.judge.take().map(|j| j.finish(&run));
+        let verdict = self.log.finish(&run)?;
         let routing = core.route_stats();
         let timing_json = serde_json::json!({
             "clock": clock,
@@ -280,6 +197,7 @@ impl FlightRecord {
         Ok(Finished {
             outcome,
             summary,
+            legs: self.log.progress.legs,
             events: self.events,
             verdict,
         })
@@ -290,6 +208,8 @@ impl FlightRecord {
 pub struct Finished {
     pub outcome: Outcome,
     pub summary: Summary,
+    /// A soak's legs flown (start -> goal is one, a lap two).
+    pub legs: u64,
     pub events: Vec<Event>,
     pub verdict: Option<Verdict>,
 }

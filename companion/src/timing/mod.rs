@@ -4,6 +4,7 @@
 //! minute-long one. Pure: times come in with every call; no clock, no IO.
 
 pub mod hist;
+pub mod log;
 pub mod stream;
 pub mod verdict;
 
@@ -310,10 +311,12 @@ impl Timing {
     }
 
     /// Whether what follows is judged (a soak judges its formation flight, not the start-up).
-    pub fn set_checking(&mut self, on: bool) {
+    /// A window is judged only if it was judged all through: turned on at `now` = the start
+    /// of the open window, it counts from there.
+    pub fn set_checking(&mut self, now: Duration, on: bool) {
         if on != self.checking {
             self.checking = on;
-            self.window_checked = false;
+            self.window_checked = on && now == self.window_start;
         }
     }
 

@@ -190,7 +190,10 @@ impl Judge {
                 continue;
             }
             if !self.latency {
-                a.check.note = Some("not judged: the flight clock was virtual".into());
+                a.check.note = Some(
+                    "not judged: the flight clock was not wall time (lock-step or in memory)"
+                        .into(),
+                );
                 continue;
             }
             for s in run.setpoints.iter().filter(|s| s.latency_ms.count > 0) {

@@ -96,6 +96,18 @@ pub struct Soak {
 }
 
 impl Soak {
+    /// The thresholds of a scenario without a `[soak]` section (for `companion monitor`
+    /// without a scenario).
+    pub fn defaults() -> Self {
+        Validator::new(std::path::Path::new("<defaults>"))
+            .soak(
+                &SoakSection::default(),
+                &RunSection::default(),
+                &MissionSection::default(),
+            )
+            .expect("the defaults are valid")
+    }
+
     pub fn rule(&self, id: u32) -> Option<&StreamRule> {
         self.streams
             .binary_search_by_key(&id, |r| r.id)

@@ -21,6 +21,12 @@ pub(super) struct Validator<'a> {
 /// The largest formation a scenario may ask for.
 pub const MAX_UAVS: usize = 5000;
 
+impl<'a> Validator<'a> {
+    pub(super) fn new(path: &'a Path) -> Self {
+        Self { path }
+    }
+}
+
 impl Validator<'_> {
     pub(super) fn err(&self, field: impl Into<String>, rule: impl Into<String>) -> ScenarioError {
         ScenarioError::Invalid {
