@@ -104,7 +104,9 @@ impl FlightCore {
             lim.hb_timeout,
         )?;
         let n = vehicles.len();
-        let cfg = TimingConfig::from_soak(&scenario.soak, scenario.run.dt);
+        let mut cfg = TimingConfig::from_soak(&scenario.soak, scenario.run.dt);
+        // The vehicles' own streams, with room for a few other components each.
+        cfg.max_streams = 32 * n + 64;
         let mut timing = Timing::new(cfg);
         for v in &vehicles {
             timing.add_vehicle(v.system_id);

@@ -5,14 +5,16 @@ use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
-/// Values above this are counted at it (us): ten minutes.
-const HIGHEST_US: u64 = 600_000_000;
-/// Two significant digits: 1 % resolution in 2 048 counters per histogram.
+/// Values above this are counted at it (us): a minute. Gaps longer than that are still
+/// measured exactly, from the arrival times; only the percentiles saturate.
+const HIGHEST_US: u64 = 60_000_000;
+/// Two significant digits: 1 % resolution in about 2 300 counters (9 KiB) per histogram.
 const SIGFIG: u8 = 2;
 
-/// A histogram of durations in microseconds, 1 us to ten minutes.
+/// A histogram of durations in microseconds, 1 us to a minute. 32-bit counters: a week of
+/// a 100 Hz stream is 6 x 10^7 counts.
 #[derive(Clone, Debug)]
-pub struct Hist(Histogram<u64>);
+pub struct Hist(Histogram<u32>);
 
 impl Default for Hist {
     fn default() -> Self {
@@ -171,9 +173,9 @@ mod tests {
         assert!((f.p99 - 99.0).abs() / 99.0 < 0.01, "{f:?}");
         assert!((f.max - 100.0).abs() / 100.0 < 0.01, "{f:?}");
         assert_eq!(Hist::default().figures(), Figures::default());
-        // An hour saturates at ten minutes instead of failing.
+        // An hour saturates at a minute instead of failing.
         h.record(Duration::from_secs(3600));
-        assert!((h.figures().max - 600_000.0).abs() / 600_000.0 < 0.01);
+        assert!((h.figures().max - 60_000.0).abs() / 60_000.0 < 0.01);
     }
 
     #[test]

@@ -20,6 +20,9 @@ use stream::{Gap, Stream, StreamRun, StreamWindow};
 /// Senders tracked; frames from more (a flood of forged system ids on a monitored link) are
 /// only counted.
 pub const MAX_SOURCES: usize = 1024;
+/// Message ids tracked per sender (an autopilot sends a few dozen); frames of more are only
+/// counted, so forged ids cannot grow the memory.
+pub const MAX_STREAMS_PER_SOURCE: usize = 48;
 /// Gaps kept, with their times, for the run's timeline; later ones are only counted.
 pub const GAP_LOG: usize = 10_000;
 
@@ -41,6 +44,9 @@ pub struct TimingConfig {
     pub max_gaps: BTreeMap<u32, Duration>,
     /// The control period our set-points should keep (their jitter is |interval - dt|).
     pub dt: Duration,
+    /// Streams tracked over all senders (each holds two histograms, about 18 KiB); frames of
+    /// further ones are only counted.
+    pub max_streams: usize,
 }
 
 impl TimingConfig {
@@ -54,6 +60,7 @@ impl TimingConfig {
                 .filter_map(|r| r.max_gap.map(|g| (r.id, g)))
                 .collect(),
             dt: Duration::from_secs_f64(dt),
+            max_streams: 2048,
         }
     }
 }
@@ -170,7 +177,8 @@ pub struct RunTiming {
     pub windows: u64,
     pub end_s: f64,
     pub sources: Vec<SourceRun>,
-    pub untracked_source_frames: u64,
+    /// Frames of senders or message ids beyond the limits, only counted.
+    pub untracked_frames: u64,
     pub setpoints: Vec<SentRun>,
     pub gaps: Vec<GapEvent>,
     pub gaps_not_logged: u64,
@@ -181,6 +189,7 @@ pub struct Timing {
     sources: Vec<Source>,
     index: FxHashMap<SourceKey, usize>,
     untracked: u64,
+    streams: usize,
     sent: Vec<Sent>,
     window_start: Duration,
     windows: u64,
@@ -202,6 +211,7 @@ impl Timing {
             sources: Vec::new(),
             index: FxHashMap::default(),
             untracked: 0,
+            streams: 0,
             sent: Vec::new(),
             window_start: Duration::ZERO,
             windows: 0,
@@ -277,11 +287,25 @@ impl Timing {
         let s = &mut self.sources[k];
         s.seq.observe(seq);
         s.frames += 1;
-        let (fixed, factor) = (self.cfg.max_gaps.get(&msg_id).copied(), self.cfg.gap_factor);
-        let stream = s
-            .streams
-            .entry(msg_id)
-            .or_insert_with(|| Stream::new(msg_id, name_of(msg_id), fixed, factor));
+        let full =
+            s.streams.len() >= MAX_STREAMS_PER_SOURCE || self.streams >= self.cfg.max_streams;
+        let stream = match s.streams.entry(msg_id) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(_) if full => {
+                self.untracked += 1;
+                return;
+            }
+            std::collections::btree_map::Entry::Vacant(e) => {
+                self.streams += 1;
+                let fixed = self.cfg.max_gaps.get(&msg_id).copied();
+                e.insert(Stream::new(
+                    msg_id,
+                    name_of(msg_id),
+                    fixed,
+                    self.cfg.gap_factor,
+                ))
+            }
+        };
         if let Some(gap) = stream.arrive(now) {
             let name = stream.name;
             let source = self.label(key);
@@ -419,7 +443,7 @@ impl Timing {
                     streams: s.streams.values().map(|st| st.run(end)).collect(),
                 })
                 .collect(),
-            untracked_source_frames: self.untracked,
+            untracked_frames: self.untracked,
             setpoints: self
                 .sent
                 .iter()
@@ -455,5 +479,80 @@ impl Timing {
 
     pub fn config(&self) -> &TimingConfig {
         &self.cfg
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn timing() -> Timing {
+        Timing::new(TimingConfig {
+            window: Duration::from_secs(1),
+            gap_factor: 5.0,
+            max_gaps: BTreeMap::from([(32, Duration::from_millis(100))]),
+            dt: Duration::from_millis(20),
+            max_streams: 100,
+        })
+    }
+
+    const KEY: SourceKey = SourceKey {
+        link: 0,
+        system_id: 1,
+        component_id: 1,
+    };
+
+    #[test]
+    fn windows_count_loss_per_sender_and_judge_only_what_they_wholly_cover() {
+        let mut t = timing();
+        let ms = Duration::from_millis;
+        // 50 Hz of positions; every tenth sequence number lost in the second window.
+        let mut seq = 0u8;
+        for k in 0..100u64 {
+            if k >= 50 && k % 10 == 0 {
+                seq = seq.wrapping_add(1);
+            }
+            t.heard(ms(20 * k), KEY, seq, 32);
+            seq = seq.wrapping_add(1);
+            if k == 25 {
+                t.set_checking(ms(20 * k), true);
+            }
+            if ms(20 * (k + 1)) >= t.deadline() {
+                let w = t.close_window(t.deadline());
+                let s = &w.sources[0];
+                if w.index == 0 {
+                    assert!(!w.checked, "checking began inside it");
+                    assert_eq!((s.frames, s.lost), (50, 0));
+                } else {
+                    assert!(w.checked);
+                    assert_eq!((s.frames, s.lost), (50, 5));
+                    assert!((s.loss - 5.0 / 55.0).abs() < 1e-12);
+                    assert_eq!(s.streams[0].name, "LOCAL_POSITION_NED");
+                    assert!(s.streams[0].due);
+                }
+            }
+        }
+        let run = t.run(ms(2000));
+        assert_eq!(run.sources[0].seq.lost, 5);
+        assert_eq!(run.sources[0].name, "system 1");
+    }
+
+    #[test]
+    fn forged_message_ids_and_senders_are_counted_not_kept() {
+        let mut t = timing();
+        for id in 0..1000u32 {
+            t.heard(Duration::from_millis(u64::from(id)), KEY, id as u8, id);
+        }
+        assert_eq!(t.sources[0].streams.len(), MAX_STREAMS_PER_SOURCE);
+        for sys in 0..=255u8 {
+            let key = SourceKey {
+                system_id: sys,
+                ..KEY
+            };
+            t.heard(Duration::from_secs(2), key, 0, 0);
+        }
+        // The stream budget (100) is spent: the later senders are tracked without streams.
+        assert_eq!(t.streams, 100);
+        assert_eq!(t.untracked, 1000 - 48 + 256 - 53);
     }
 }
