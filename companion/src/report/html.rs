@@ -5,7 +5,12 @@
 use super::FIGURES;
 use super::data::RunData;
 use super::moments::Moment;
+use super::timing_data::{TIMING_JSON, TIMING_JSONL, TimingData};
+use crate::timing::verdict::{Offence, Verdict};
 use std::fmt::Write;
+
+/// A run's timing and its figures' (file, caption), for the page's timing section.
+pub type TimingSection<'a> = (&'a TimingData, &'a [(&'static str, String)]);
 
 /// Meaning and unit of the summary keys a reader may not guess.
 fn describe(key: &str) -> &'static str {
@@ -55,7 +60,7 @@ fn value(v: &serde_json::Value) -> String {
     }
 }
 
-pub fn index(run: &RunData, moments: &[Moment]) -> String {
+pub fn index(run: &RunData, moments: &[Moment], timing: Option<TimingSection>) -> String {
     let sc = &run.scenario;
     let f = &sc.file;
     let reached = run.reached_goal();
@@ -148,13 +153,121 @@ pub fn index(run: &RunData, moments: &[Moment]) -> String {
     }
     h.push_str("</table>\n<h2>Figures</h2>\n");
     for (file, caption) in FIGURES {
-        let _ = writeln!(
-            h,
-            "<figure><a href=\"{file}\"><img src=\"{file}\" alt=\"{}\"></a><figcaption>{}</figcaption></figure>",
-            escape(caption),
-            escape(caption)
-        );
+        figure(&mut h, file, caption);
+    }
+    if let Some((t, figures)) = timing {
+        timing_section(&mut h, t);
+        for (file, caption) in figures {
+            figure(&mut h, file, caption);
+        }
     }
     h.push_str("</body>\n</html>\n");
     h
+}
+
+fn figure(h: &mut String, file: &str, caption: &str) {
+    let _ = writeln!(
+        h,
+        "<figure><a href=\"{file}\"><img src=\"{file}\" alt=\"{}\"></a><figcaption>{}</figcaption></figure>",
+        escape(caption),
+        escape(caption)
+    );
+}
+
+/// Numbers of the verdict with as many digits as they need: fewer where they are large.
+fn number(v: f64) -> String {
+    let decimals = if v.abs() >= 100.0 {
+        0
+    } else if v.abs() >= 1.0 {
+        2
+    } else {
+        4
+    };
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_owned()
+    } else {
+        s
+    }
+}
+
+fn first_failure(o: &Option<Offence>, unit: &str) -> String {
+    match o {
+        Some(o) => format!(
+            "{} {unit} by {} at {:.1} s",
+            number(o.value),
+            o.source,
+            o.at_s
+        ),
+        None => "–".into(),
+    }
+}
+
+/// The timing heading, what the run's timing covers, and a soak's verdict table.
+fn timing_section(h: &mut String, t: &TimingData) {
+    let r = &t.run;
+    h.push_str("<h2>Message timing</h2>\n");
+    let _ = writeln!(
+        h,
+        "<p>{} windows of {} s to {:.1} s{}; {} gaps ({} not logged); {} frames from senders past the tracked ones. Data: <a href=\"{TIMING_JSONL}\">{TIMING_JSONL}</a> (a line per window), <a href=\"{TIMING_JSON}\">{TIMING_JSON}</a> (the run).</p>",
+        t.windows.len(),
+        number(r.window_s),
+        r.end_s,
+        t.clock
+            .as_ref()
+            .map(|c| format!(" on the {} clock", escape(c)))
+            .unwrap_or_default(),
+        t.gap_count(),
+        r.gaps_not_logged,
+        r.untracked_source_frames,
+    );
+    match &t.verdict {
+        Some(v) => verdict_table(h, v),
+        None => h.push_str("<p>No verdict: a flight is not judged against <code>[soak]</code>; <code>companion soak</code> is.</p>\n"),
+    }
+}
+
+fn verdict_table(h: &mut String, v: &Verdict) {
+    let _ = writeln!(
+        h,
+        "<p>Soak verdict: <strong>{}</strong> over {} judged window{}.{}</p>",
+        if v.pass { "PASS" } else { "FAIL" },
+        v.windows_judged,
+        if v.windows_judged == 1 { "" } else { "s" },
+        if v.windows_judged == 0 {
+            " No full window lay in the judged part of the run."
+        } else {
+            ""
+        }
+    );
+    h.push_str("<table>\n<tr><th>check</th><th>result</th><th>limit</th><th>judged</th><th>failed</th><th>worst</th><th>by</th><th>at (s)</th><th>first failure</th><th>note</th></tr>\n");
+    for c in &v.checks {
+        let (worst, by, at) = match &c.worst {
+            Some(w) => (
+                format!("{} {}", number(w.value), c.unit),
+                w.source.clone(),
+                format!("{:.1}", w.at_s),
+            ),
+            None => ("–".into(), "–".into(), "–".into()),
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td><code>{}</code></td><td>{}</td><td class=\"num\">{} {}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td>{}</td><td class=\"num\">{at}</td><td>{}</td><td>{}</td></tr>",
+            escape(&c.name),
+            if c.pass {
+                "pass"
+            } else {
+                "<strong>FAIL</strong>"
+            },
+            number(c.limit),
+            escape(&c.unit),
+            c.judged,
+            c.failures,
+            escape(&worst),
+            escape(&by),
+            escape(&first_failure(&c.first_failure, &c.unit)),
+            escape(c.note.as_deref().unwrap_or("")),
+        );
+    }
+    h.push_str("</table>\n");
 }

@@ -1,15 +1,21 @@
 //! `companion report <run-dir>`: the paper's figures as SVG and an index.html, from the files
 //! of a run directory only (trajectory.csv, metrics.csv, summary.json, scenario.toml), so an
-//! offline run and a flight are drawn by the same code.
+//! offline run and a flight are drawn by the same code. A flight's or soak's timing.jsonl and
+//! timing.json add the message-timing figures and the soak's verdict.
 
 pub mod data;
 mod figures;
 mod html;
 pub mod moments;
 mod plot;
+pub mod timing_data;
 
 pub use data::{RunData, SCENARIO_TOML};
+pub use figures::timing::{
+    GAPS_SVG, HISTOGRAM_SVG, INTERARRIVAL_SVG, LATENCY_CDF_SVG, RATE_SVG, RSS_SVG,
+};
 pub use moments::{Moment, MomentKind};
+pub use timing_data::{TIMING_JSON, TIMING_JSONL, TimingData};
 
 use std::path::{Path, PathBuf};
 
@@ -93,6 +99,8 @@ fn write(path: PathBuf, text: &str) -> Result<PathBuf, ReportError> {
 /// Draws every figure of the run in `dir` and writes them with index.html into `dir`.
 pub fn write_report(dir: &Path) -> Result<Report, ReportError> {
     let run = RunData::load(dir)?;
+    // Read before anything is written, so bad timing files leave no half-made report.
+    let timing = TimingData::load(dir)?;
     let moments = moments::key_moments(&run);
     let mut paths = Vec::with_capacity(FIGURES.len());
     for (file, _) in FIGURES {
@@ -111,7 +119,19 @@ pub fn write_report(dir: &Path) -> Result<Report, ReportError> {
         })?;
         paths.push(write(dir.join(file), &svg)?);
     }
-    let index = write(dir.join(INDEX_HTML), &html::index(&run, &moments))?;
+    let mut captions = Vec::new();
+    if let Some(t) = &timing {
+        for (file, draw) in figures::timing::planned(t) {
+            let drawn = draw(t).map_err(|e| ReportError::Draw {
+                figure: file,
+                message: e.to_string(),
+            })?;
+            paths.push(write(dir.join(file), &drawn.svg)?);
+            captions.push((file, drawn.caption));
+        }
+    }
+    let page = html::index(&run, &moments, timing.as_ref().map(|t| (t, &captions[..])));
+    let index = write(dir.join(INDEX_HTML), &page)?;
     tracing::debug!(dir = %dir.display(), figures = paths.len(), "report written");
     Ok(Report {
         figures: paths,

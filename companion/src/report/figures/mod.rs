@@ -1,8 +1,10 @@
 //! The figures of a run, after the paper's: the map with trajectories and key formations,
-//! reconfiguration activity, pair distances, formation error, consecutive distance, order.
+//! reconfiguration activity, pair distances, formation error, consecutive distance, order;
+//! and, for flights and soaks, their message timing.
 
 mod map;
 mod timeline;
+pub mod timing;
 
 pub use map::trajectories;
 pub use timeline::{consecutive_distance, formation_error, order, pair_distances, reconfiguration};
