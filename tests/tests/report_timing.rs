@@ -77,7 +77,7 @@ fn synthetic() -> Synthetic {
         w.rss_kib = Some(9000 + 10 * w.index);
         judge.window(&w);
         windows.push(w);
-        t.set_checking(true);
+        t.set_checking(now, true);
     };
     for ms in (0..60_000u64).step_by(20) {
         let now = Duration::from_millis(ms);

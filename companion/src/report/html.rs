@@ -209,7 +209,7 @@ fn timing_section(h: &mut String, t: &TimingData) {
     h.push_str("<h2>Message timing</h2>\n");
     let _ = writeln!(
         h,
-        "<p>{} windows of {} s to {:.1} s{}; {} gaps ({} not logged); {} frames from senders past the tracked ones. Data: <a href=\"{TIMING_JSONL}\">{TIMING_JSONL}</a> (a line per window), <a href=\"{TIMING_JSON}\">{TIMING_JSON}</a> (the run).</p>",
+        "<p>{} windows of {} s to {:.1} s{}; {} gaps ({} not logged); {} frames of senders or message ids past the tracked ones. Data: <a href=\"{TIMING_JSONL}\">{TIMING_JSONL}</a> (a line per window), <a href=\"{TIMING_JSON}\">{TIMING_JSON}</a> (the run).</p>",
         t.windows.len(),
         number(r.window_s),
         r.end_s,
@@ -219,7 +219,7 @@ fn timing_section(h: &mut String, t: &TimingData) {
             .unwrap_or_default(),
         t.gap_count(),
         r.gaps_not_logged,
-        r.untracked_source_frames,
+        r.untracked_frames,
     );
     match &t.verdict {
         Some(v) => verdict_table(h, v),

@@ -203,7 +203,7 @@ mod tests {
     }
 
     const WINDOW: &str = r#"{"index":0,"start_s":0.0,"end_s":10.0,"checked":true,"rss_kib":100,"sources":[{"link":0,"system_id":1,"component_id":1,"name":"system 1","frames":10,"lost":0,"duplicates":0,"late":0,"loss":0.0,"streams":[]}],"setpoints":[]}"#;
-    const RUN: &str = r#"{"window_s":10.0,"windows":1,"end_s":10.0,"sources":[],"untracked_source_frames":0,"setpoints":[],"gaps":[],"gaps_not_logged":0}"#;
+    const RUN: &str = r#"{"window_s":10.0,"windows":1,"end_s":10.0,"sources":[],"untracked_frames":0,"setpoints":[],"gaps":[],"gaps_not_logged":0}"#;
 
     #[test]
     fn no_or_empty_timing_jsonl_is_no_timing() {

@@ -182,8 +182,11 @@ impl Stream {
     }
 
     /// The silence from the last arrival to `end`, if it is over the threshold: a stream that
-    /// stopped for good still shows its gap at the end of the run.
+    /// stopped for good still shows its gap at the end of the run. Only for streams with a
+    /// limit of their own: others may have stopped because they were asked to (the streams a
+    /// flight turns off), or only come now and then (command answers, texts).
     pub fn open_gap(&self, end: Duration) -> Option<Gap> {
+        self.fixed?;
         let last = self.last?;
         let d = end.saturating_sub(last);
         self.threshold.filter(|&t| d > t).map(|_| Gap::new(last, d))
