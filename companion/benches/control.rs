@@ -67,5 +67,47 @@ fn narrow_passage_run(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, control_step, narrow_passage_run);
+/// `companion simulate` as a user runs it: the whole process (start, scenario parsing, the run,
+/// trajectory.csv, metrics.csv, summary.json) into a fresh directory, without the figures.
+/// The floor beside it is the same binary printing its version: process start alone.
+fn simulate_process(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let exe = env!("CARGO_BIN_EXE_companion");
+    let scenario = root.join("configs/narrow-passage.toml");
+    let base = std::env::temp_dir().join(format!("simulate-bench-{}", std::process::id()));
+    let mut group = c.benchmark_group("simulate_process");
+    group.sample_size(30);
+    let mut k = 0u64;
+    group.bench_function("narrow_passage_with_outputs", |b| {
+        b.iter(|| {
+            k += 1;
+            let out = base.join(k.to_string());
+            let st = std::process::Command::new(exe)
+                .arg("simulate")
+                .arg(&scenario)
+                .arg("--out")
+                .arg(&out)
+                .arg("--no-plots")
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .status()
+                .unwrap();
+            assert!(st.success());
+        })
+    });
+    group.bench_function("process_start_floor", |b| {
+        b.iter(|| {
+            let st = std::process::Command::new(exe)
+                .arg("--version")
+                .stdout(std::process::Stdio::null())
+                .status()
+                .unwrap();
+            assert!(st.success());
+        })
+    });
+    group.finish();
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+criterion_group!(benches, control_step, narrow_passage_run, simulate_process);
 criterion_main!(benches);

@@ -13,6 +13,26 @@ pub const TRAJECTORY_CSV: &str = "trajectory.csv";
 pub const METRICS_CSV: &str = "metrics.csv";
 pub const SUMMARY_JSON: &str = "summary.json";
 
+/// `x` and a comma. Shortest round-trip digits (zmij, serde_json's formatter) like `{}` but
+/// without its formatting machinery, which was 38 % of a `simulate` run; it may write
+/// exponents (`1e-7`), which every CSV reader takes. Non-finite values as `{}` writes them.
+fn push_f64(line: &mut String, x: f64) {
+    if x.is_finite() {
+        let mut b = zmij::Buffer::new();
+        let s = b.format_finite(x);
+        // `3.0` as `3`, as `{}` writes it.
+        line.push_str(s.strip_suffix(".0").unwrap_or(s));
+    } else {
+        line.push_str(&x.to_string());
+    }
+    line.push(',');
+}
+
+fn push_int(line: &mut String, x: u64) {
+    line.push_str(itoa::Buffer::new().format(x));
+    line.push(',');
+}
+
 /// Writes one run directory.
 pub struct RunWriter {
     dir: PathBuf,
@@ -21,6 +41,8 @@ pub struct RunWriter {
     acc: MetricsAccumulator,
     params: Params,
     goal: Vec2,
+    /// One CSV line, reused.
+    line: String,
 }
 
 fn create(dir: &Path, name: &str) -> Result<BufWriter<File>> {
@@ -47,6 +69,7 @@ impl RunWriter {
             acc: MetricsAccumulator::new(params, start_window_s),
             params: *params,
             goal,
+            line: String::with_capacity(256),
         })
     }
 
@@ -103,26 +126,36 @@ impl RunWriter {
         if !write {
             return Ok(m);
         }
+        let line = &mut self.line;
         for ((i, s), id) in states.iter().enumerate().zip(ids) {
-            let active = commands
-                .get(i)
-                .map(|c| c.terms.active_letters())
-                .unwrap_or_default();
-            writeln!(
-                self.trajectory,
-                "{step},{t},{id},{},{},{},{},{},{active}",
-                s.p.x, s.p.y, s.v.x, s.v.y, s.heading
-            )?;
+            line.clear();
+            push_int(line, step);
+            push_f64(line, t);
+            push_int(line, id as u64);
+            for x in [s.p.x, s.p.y, s.v.x, s.v.y, s.heading] {
+                push_f64(line, x);
+            }
+            if let Some(c) = commands.get(i) {
+                line.push_str(&c.terms.active_letters());
+            }
+            line.push('\n');
+            self.trajectory.write_all(line.as_bytes())?;
         }
-        writeln!(
-            self.metrics,
-            "{step},{t},{},{},{},{},{}",
+        line.clear();
+        push_int(line, step);
+        push_f64(line, t);
+        for x in [
             m.formation_error,
             m.min_pair_distance,
             m.mean_consecutive_distance,
             m.order,
-            m.reconfiguration_active
-        )?;
+        ] {
+            push_f64(line, x);
+        }
+        push_int(line, m.reconfiguration_active as u64);
+        line.pop();
+        line.push('\n');
+        self.metrics.write_all(line.as_bytes())?;
         Ok(m)
     }
 
