@@ -14,12 +14,9 @@ use std::time::{Duration, Instant};
 
 /// CPU time (user + system) of the calling thread.
 fn thread_cpu() -> Duration {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
-    let after = &stat[stat.rfind(')').unwrap() + 2..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    // Fields 14 and 15 of stat(5), counted from after the command name (field 3 is index 0).
-    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
-    Duration::from_secs_f64(ticks as f64 / 100.0)
+    let (user, system) =
+        companion::timing::log::thread_cpu_seconds().expect("/proc/thread-self/stat");
+    Duration::from_secs_f64(user + system)
 }
 
 fn percentile(mut xs: Vec<f64>, q: f64) -> f64 {

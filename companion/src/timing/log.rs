@@ -17,10 +17,20 @@ pub fn rss_kib() -> Option<u64> {
     Some(pages * 4)
 }
 
-/// CPU time this process has used (user, system; s), where the OS tells it. Linux reports
-/// it in USER_HZ ticks, 100 per second on every architecture it runs on.
+/// CPU time this process has used (user, system; s), where the OS tells it.
 pub fn cpu_seconds() -> Option<(f64, f64)> {
-    let s = std::fs::read_to_string("/proc/self/stat").ok()?;
+    cpu_seconds_of("/proc/self/stat")
+}
+
+/// CPU time the calling thread has used (user, system; s).
+pub fn thread_cpu_seconds() -> Option<(f64, f64)> {
+    cpu_seconds_of("/proc/thread-self/stat")
+}
+
+/// Fields 14 and 15 of stat(5). Linux reports them in USER_HZ ticks, 100 per second on every
+/// architecture it runs on.
+fn cpu_seconds_of(stat: &str) -> Option<(f64, f64)> {
+    let s = std::fs::read_to_string(stat).ok()?;
     // Fields after the command name, which is in parentheses and may hold spaces.
     let rest = s.rsplit_once(')')?.1;
     let f: Vec<&str> = rest.split_whitespace().collect();
