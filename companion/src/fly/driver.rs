@@ -4,6 +4,7 @@
 use super::event::Outcome;
 use super::flight::{CoreOptions, FlightCore, SoakRun};
 use super::outbox::{Output, Transmit};
+pub(crate) use super::progress::ProgressLine;
 use super::record::FlightRecord;
 use super::spec::VehicleSpec;
 use crate::metrics::Summary;
@@ -109,49 +110,6 @@ impl FlyReport {
             events: f.events,
             verdict: f.verdict,
             legs: f.legs,
-        }
-    }
-}
-
-/// Shows a long run's progress on stderr: one line rewritten in place on a terminal, a log
-/// line every ten seconds otherwise.
-pub(crate) struct ProgressLine {
-    tty: bool,
-    next: Instant,
-}
-
-impl ProgressLine {
-    pub(crate) fn new() -> Self {
-        use std::io::IsTerminal;
-        Self {
-            tty: std::io::stderr().is_terminal(),
-            next: Instant::now(),
-        }
-    }
-
-    pub(super) fn show(&mut self, rec: &FlightRecord) {
-        if Instant::now() >= self.next {
-            self.show_line(&rec.progress().line());
-        }
-    }
-
-    pub(crate) fn show_line(&mut self, line: &str) {
-        let now = Instant::now();
-        if now < self.next {
-            return;
-        }
-        if self.tty {
-            eprint!("\r{line}\x1b[K");
-            self.next = now + Duration::from_millis(500);
-        } else {
-            tracing::info!("{line}");
-            self.next = now + Duration::from_secs(10);
-        }
-    }
-
-    pub(crate) fn done(&self) {
-        if self.tty {
-            eprintln!();
         }
     }
 }

@@ -11,7 +11,9 @@ pub mod flight;
 mod formation;
 #[cfg(feature = "sitl")]
 pub mod harness;
+mod options;
 pub mod outbox;
+mod progress;
 pub mod record;
 pub mod routing;
 pub mod spec;

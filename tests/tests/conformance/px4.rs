@@ -113,6 +113,7 @@ pub fn px4_offboard_rules_and_loss_failsafe(c: &Client) {
 
 pub fn px4_takeoff_and_land(c: &Client) {
     assert!(c.wait_ready(30.0));
+    let ground = c.last_position().unwrap().z;
     let m = c.mark();
     // NaN altitude: the default takeoff altitude (MIS_TAKEOFF_ALT 2.5 m).
     assert_eq!(
@@ -124,9 +125,12 @@ pub fn px4_takeoff_and_land(c: &Client) {
     );
     assert!(c.wait_mode(m, 2.5, Mode::Takeoff).is_some());
     c.sleep(1.0);
+    // Against where it stood, not against 0: a real PX4's ground estimate wanders by a decimetre
+    // on a loaded host (seen: below -0.1 m, never flown); a takeoff climbs a metre in that second.
+    let z = c.last_position().unwrap().z;
     assert!(
-        c.last_position().unwrap().z > -0.1,
-        "climbed while disarmed"
+        z > ground - 0.3,
+        "climbed while disarmed: z {z:.2} m, {ground:.2} m before the command"
     );
     let m = c.mark();
     assert_eq!(c.arm(true), Some(MavResult::MAV_RESULT_ACCEPTED));
