@@ -370,6 +370,8 @@ fn a_soak_flown_in_memory_reports_its_timing() {
         laps: 0,
     });
     fly_in_memory(&o).unwrap();
+    // A latency figure left by an earlier report of this directory does not outlive its data.
+    std::fs::write(out.join(LATENCY_CDF_SVG), "<svg/>").unwrap();
     write_report(&out).unwrap_or_else(|e| panic!("{e}"));
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join(TIMING_JSON)).unwrap()).unwrap();
@@ -382,7 +384,8 @@ fn a_soak_flown_in_memory_reports_its_timing() {
     let n = timing["run"]["gaps"].as_array().unwrap().len();
     assert!(n >= 1, "the killed vehicle's streams stop");
     assert!(gaps.texts.contains(&format!("Gaps per sender: {n} gaps")));
-    // The virtual clock times no latency: no distribution and no latency panel.
+    // The virtual clock times no latency: no distribution (the stale one removed) and no
+    // latency panel.
     assert!(!out.join(LATENCY_CDF_SVG).exists());
     assert_eq!(read_figure(&out.join(INTERARRIVAL_SVG)).plots.len(), 1);
     for f in [HISTOGRAM_SVG, RSS_SVG] {

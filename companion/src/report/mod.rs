@@ -130,6 +130,17 @@ pub fn write_report(dir: &Path) -> Result<Report, ReportError> {
             captions.push((file, drawn.caption));
         }
     }
+    for stale in figures::timing::ALL_SVGS {
+        if !captions.iter().any(|(f, _)| *f == stale) {
+            let path = dir.join(stale);
+            match std::fs::remove_file(&path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(ReportError::Write { path, source: e });
+                }
+                _ => {}
+            }
+        }
+    }
     let page = html::index(&run, &moments, timing.as_ref().map(|t| (t, &captions[..])));
     let index = write(dir.join(INDEX_HTML), &page)?;
     tracing::debug!(dir = %dir.display(), figures = paths.len(), "report written");

@@ -17,6 +17,16 @@ pub const HISTOGRAM_SVG: &str = "timing_histogram.svg";
 pub const LATENCY_CDF_SVG: &str = "timing_latency_cdf.svg";
 pub const GAPS_SVG: &str = "timing_gaps.svg";
 pub const RSS_SVG: &str = "timing_rss.svg";
+/// Every timing figure there is: those a report does not draw are removed from the run
+/// directory, so an earlier report's figures do not outlive their data.
+pub const ALL_SVGS: [&str; 6] = [
+    RATE_SVG,
+    INTERARRIVAL_SVG,
+    HISTOGRAM_SVG,
+    LATENCY_CDF_SVG,
+    GAPS_SVG,
+    RSS_SVG,
+];
 
 /// A drawn figure and what index.html says under it (which depends on the data: the gap
 /// count, the limits).
