@@ -44,9 +44,7 @@ impl StepMetrics {
         } else {
             0.0
         };
-        let heading_sum = states.iter().fold(Vec2::zeros(), |acc, s| {
-            acc + proto::geom::unit_at(s.heading)
-        });
+        let heading_sum = states.iter().fold(Vec2::zeros(), |acc, s| acc + s.dir);
         Self {
             formation_error,
             min_pair_distance: min_pair_distance(&positions, params.r_s),
@@ -248,7 +246,7 @@ mod tests {
             UavState::at(v2(1.0, 0.0)),
             UavState::at(v2(3.0, 0.0)),
         ];
-        states[2].heading = std::f64::consts::FRAC_PI_2;
+        states[2].dir = proto::v2(0.0, 1.0);
         let m = StepMetrics::compute(&states, v2(10.0, 0.0), &params, 2);
         assert_eq!(m.min_pair_distance, 1.0);
         assert_eq!(m.mean_consecutive_distance, 1.5);

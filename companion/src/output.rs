@@ -132,7 +132,7 @@ impl RunWriter {
             push_int(line, step);
             push_f64(line, t);
             push_int(line, id as u64);
-            for x in [s.p.x, s.p.y, s.v.x, s.v.y, s.heading] {
+            for x in [s.p.x, s.p.y, s.v.x, s.v.y, s.heading()] {
                 push_f64(line, x);
             }
             if let Some(c) = commands.get(i) {

@@ -92,7 +92,20 @@ pub fn reconfiguration(
     if let Some(eps) = guard {
         delta = delta.max(eps);
     }
-    k_r * (dist - d_ij).abs().powf(beta_r) / (delta * delta) * direction_or(p_ij, fallback)
+    k_r * pow_beta((dist - d_ij).abs(), beta_r) / (delta * delta) * direction_or(p_ij, fallback)
+}
+
+/// `x^beta` for `x >= 0`: the published exponent 2.5 as `x^2 sqrt(x)`, a square and a root
+/// instead of `powf` (which was a seventh of a small formation's step); within 2 ulp of it.
+#[inline]
+fn pow_beta(x: f64, beta: f64) -> f64 {
+    if beta == 2.5 {
+        x * x * x.sqrt()
+    } else if beta == 2.0 {
+        x * x
+    } else {
+        x.powf(beta)
+    }
 }
 
 #[cfg(test)]

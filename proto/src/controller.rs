@@ -2,20 +2,32 @@
 //! and the speed limit. Pure: positions in, velocity commands out.
 
 use crate::behaviour;
-use crate::geom::{TINY, Vec2, heading_of, pair_fallback, saturate};
+use crate::geom::{TINY, Vec2, pair_fallback, saturate};
 use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
 use crate::vshape::{WingBearings, leader_index};
 use crate::world::World;
 
 /// What the controller knows of one UAV.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UavState {
     pub p: Vec2,
     /// Last applied (saturated) velocity.
     pub v: Vec2,
-    /// Heading of the last applied velocity that had one (rad).
-    pub heading: f64,
+    /// Heading of the last applied velocity that had one, as a unit vector: the stack and the
+    /// order metric use the direction, so no step pays an `atan2` (or a `sin_cos` back) for
+    /// the angle; [`UavState::heading`] gives the angle for outputs.
+    pub dir: Vec2,
+}
+
+impl Default for UavState {
+    fn default() -> Self {
+        Self {
+            p: Vec2::zeros(),
+            v: Vec2::zeros(),
+            dir: Vec2::new(1.0, 0.0),
+        }
+    }
 }
 
 impl UavState {
@@ -26,12 +38,26 @@ impl UavState {
         }
     }
 
+    /// A UAV heading at `theta` (rad).
+    pub fn with_heading(p: Vec2, v: Vec2, theta: f64) -> Self {
+        Self {
+            p,
+            v,
+            dir: crate::geom::unit_at(theta),
+        }
+    }
+
+    /// Heading (rad) of the last applied velocity that had one (eq. 2).
+    pub fn heading(&self) -> f64 {
+        self.dir.y.atan2(self.dir.x)
+    }
+
     /// Single-integrator step (eq. 1) with the heading of eq. 2; a UAV at rest keeps its heading.
     pub fn advance(&mut self, u: Vec2, dt: f64) {
         self.p += u * dt;
         self.v = u;
-        if let Some(h) = heading_of(u) {
-            self.heading = h;
+        if let Some(d) = unit_heading(u) {
+            self.dir = d;
         }
     }
 }
@@ -97,26 +123,45 @@ pub struct FormationFrame {
     pub leader: usize,
     pub p_l: Vec2,
     pub u_l: Vec2,
-    pub psi_l: f64,
+    /// The leader's heading as a unit vector.
+    pub heading: Vec2,
     wings: WingBearings,
+}
+
+/// The unit vector along `v`, when `v` is long enough to have a heading (as
+/// [`crate::geom::heading_of`]).
+#[inline]
+fn unit_heading(v: Vec2) -> Option<Vec2> {
+    let n = v.norm();
+    (n > 1e-9).then(|| v / n)
 }
 
 impl FormationFrame {
     /// The leader's heading is that of its last applied velocity; a leader at rest points the
     /// V at the goal instead (and keeps its old heading when it sits on the goal).
     pub fn of(states: &[UavState], goal: Vec2, alpha: f64) -> Self {
+        Self::with_wings(states, goal, alpha.sin_cos())
+    }
+
+    /// [`FormationFrame::of`] with `(sin, cos)` of alpha computed once by the caller.
+    pub fn with_wings(states: &[UavState], goal: Vec2, alpha_sin_cos: (f64, f64)) -> Self {
         let leader = leader_index(states.len());
         let s = states[leader];
-        let psi_l = heading_of(s.v)
-            .or_else(|| heading_of(goal - s.p))
-            .unwrap_or(s.heading);
+        let heading = unit_heading(s.v)
+            .or_else(|| unit_heading(goal - s.p))
+            .unwrap_or(s.dir);
         Self {
             leader,
             p_l: s.p,
             u_l: s.v,
-            psi_l,
-            wings: WingBearings::new(psi_l, alpha),
+            heading,
+            wings: WingBearings::of_direction(heading, alpha_sin_cos),
         }
+    }
+
+    /// The leader's heading (radians).
+    pub fn psi_l(&self) -> f64 {
+        self.heading.y.atan2(self.heading.x)
     }
 
     /// Desired position of slot `i` (eq. 4).
@@ -137,6 +182,8 @@ fn all_others(i: usize, n: usize) -> impl Iterator<Item = usize> {
 #[derive(Clone, Debug)]
 pub struct Controller {
     params: Params,
+    /// `(sin, cos)` of the wing angle alpha.
+    alpha_sin_cos: (f64, f64),
     grid: NeighbourGrid,
     positions: Vec<Vec2>,
     neighbours: Vec<usize>,
@@ -146,6 +193,7 @@ impl Controller {
     pub fn new(params: Params) -> Self {
         Self {
             grid: NeighbourGrid::new(params.r_s),
+            alpha_sin_cos: params.alpha.sin_cos(),
             params,
             positions: Vec::new(),
             neighbours: Vec::new(),
@@ -168,7 +216,7 @@ impl Controller {
         if states.is_empty() {
             return;
         }
-        let frame = FormationFrame::of(states, goal, self.params.alpha);
+        let frame = FormationFrame::with_wings(states, goal, self.alpha_sin_cos);
         // Small formations: a double loop is cheaper than the grid and gives the same bits.
         let gated = self.params.profile.reconfiguration_range == ReconfigurationRange::Sensing
             && states.len() > GRID_MIN_UAVS;
@@ -205,7 +253,7 @@ impl Controller {
     /// Command for UAV `i` alone, looking at every other UAV: for the sequential update, where
     /// positions change between UAVs and a grid would go stale.
     pub fn command(&self, i: usize, states: &[UavState], world: &World, goal: Vec2) -> Command {
-        let frame = FormationFrame::of(states, goal, self.params.alpha);
+        let frame = FormationFrame::with_wings(states, goal, self.alpha_sin_cos);
         self.command_from(i, states, &frame, world, goal, all_others(i, states.len()))
     }
 
@@ -334,7 +382,7 @@ mod tests {
         let states = vec![UavState::at(v2(0.0, 0.0)), UavState::at(v2(1.0, 1.0))];
         let f = FormationFrame::of(&states, v2(0.0, 5.0), 0.5);
         assert_eq!(f.leader, 0);
-        assert!((f.psi_l - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        assert!((f.psi_l() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
     }
 
     #[test]

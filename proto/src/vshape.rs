@@ -44,6 +44,17 @@ impl WingBearings {
         }
     }
 
+    /// The same bearings from the leader's heading as a unit vector and `(sin, cos)` of alpha:
+    /// two rotations instead of an `atan2` and two `sin_cos` (a third of a small formation's
+    /// step went to those).
+    #[inline]
+    pub fn of_direction(h: Vec2, (sa, ca): (f64, f64)) -> Self {
+        Self {
+            left: Vec2::new(h.x * ca - h.y * sa, h.y * ca + h.x * sa),
+            right: Vec2::new(h.x * ca + h.y * sa, h.y * ca - h.x * sa),
+        }
+    }
+
     /// Desired position of slot `i` for a leader at `p_l` (eq. 4).
     #[inline]
     pub fn desired(&self, i: usize, leader: usize, p_l: Vec2, d: f64) -> Vec2 {

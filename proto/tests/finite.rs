@@ -76,7 +76,7 @@ proptest! {
             .enumerate()
             .map(|(i, &p)| {
                 let (vx, vy, rest) = vels[i];
-                UavState { p, v: if rest { Vec2::zeros() } else { v2(vx, vy) }, heading: headings[i] }
+                UavState::with_heading(p, if rest { Vec2::zeros() } else { v2(vx, vy) }, headings[i])
             })
             .collect();
         // `None`: the goal sits exactly on the leader (a leader at rest on its goal).

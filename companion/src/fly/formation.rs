@@ -111,7 +111,7 @@ impl FlightCore {
         for v in &mut self.vehicles {
             v.state = State::Formation;
             v.u = Vec2::zeros();
-            v.heading = 0.0;
+            v.dir = proto::v2(1.0, 0.0);
             v.reference = v.position_at(now).unwrap_or(v.spec.origin);
             // The first step waits for a sample from every vehicle newer than these.
             v.used = v.link.telemetry.map(|t| t.serial);
@@ -144,7 +144,7 @@ impl FlightCore {
                 UavState {
                     p: v.position_at(now).unwrap_or(v.spec.origin),
                     v: v.u,
-                    heading: v.heading,
+                    dir: v.dir,
                 }
             })
             .collect();
@@ -290,7 +290,7 @@ impl FlightCore {
                 UavState {
                     p,
                     v: v.u,
-                    heading: v.heading,
+                    dir: v.dir,
                 }
             })
             .collect()
@@ -332,10 +332,12 @@ impl FlightCore {
             v.u = Vec2::zeros();
             return;
         }
-        let yaw = self
-            .lim
-            .yaw
-            .then(|| geom::heading_of(u).unwrap_or(self.vehicles[k].heading));
+        let yaw = self.lim.yaw.then(|| {
+            geom::heading_of(u).unwrap_or_else(|| {
+                let d = self.vehicles[k].dir;
+                d.y.atan2(d.x)
+            })
+        });
         let (v, mut cx) = self.split_vehicle(k);
         match mode {
             Setpoints::Velocity => {
@@ -348,7 +350,7 @@ impl FlightCore {
             }
         }
         v.u = next.v;
-        v.heading = next.heading;
+        v.dir = next.dir;
     }
 
     /// Vehicle `i` leaves the formation; the policy decides what the others do.

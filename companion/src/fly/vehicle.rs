@@ -90,7 +90,8 @@ pub struct Vehicle {
     pub u: Vec2,
     /// Reference set-points: where the reference formation has this vehicle (formation frame).
     pub reference: Vec2,
-    pub heading: f64,
+    /// Heading of the last applied velocity, as a unit vector.
+    pub dir: Vec2,
     /// Serial of the telemetry sample the last formation step used.
     pub used: Option<u64>,
     /// The next formation step waits for this vehicle's telemetry: it had fresh telemetry at
@@ -119,7 +120,7 @@ impl Vehicle {
             state: State::Connect(Connect::Heartbeat),
             u: Vec2::zeros(),
             reference: Vec2::zeros(),
-            heading: 0.0,
+            dir: proto::v2(1.0, 0.0),
             used: None,
             awaited: true,
         }
