@@ -82,21 +82,7 @@ impl RunWriter {
         commands: &[Command],
         world: &World,
     ) -> Result<StepMetrics> {
-        self.record_ids(step, t, 0..states.len(), states, commands, world)
-    }
-
-    /// Like [`RunWriter::record`], naming each row's UAV by `ids` (the vehicle, which stays the
-    /// same when a formation re-forms and slots change).
-    pub fn record_ids(
-        &mut self,
-        step: u64,
-        t: f64,
-        ids: impl IntoIterator<Item = usize>,
-        states: &[UavState],
-        commands: &[Command],
-        world: &World,
-    ) -> Result<StepMetrics> {
-        self.record_every(true, step, t, ids, states, commands, world)
+        self.record_every(true, step, t, 0..states.len(), states, commands, world)
     }
 
     /// A soak's course changes ends: the formation error is measured toward the new goal.
@@ -104,8 +90,10 @@ impl RunWriter {
         self.goal = goal;
     }
 
-    /// Like [`RunWriter::record_ids`]; the rows are written only when `write` (a long run's
-    /// decimated trajectory), while the metrics and the summary see every sample.
+    /// Like [`RunWriter::record`], naming each row's UAV by `ids` (the vehicle, which stays the
+    /// same when a formation re-forms and slots change); the rows are written only when
+    /// `write` (a long run's decimated trajectory), while the metrics and the summary see every
+    /// sample.
     #[allow(clippy::too_many_arguments)]
     pub fn record_every(
         &mut self,

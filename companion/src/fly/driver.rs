@@ -197,6 +197,20 @@ pub(crate) async fn read_loop(
     }
 }
 
+/// A reader task per socket, all feeding one channel (datagrams carry their link index).
+pub(crate) fn spawn_readers(
+    sockets: &[Arc<UdpSocket>],
+    clock: &Clock,
+) -> (mpsc::Receiver<Datagram>, Vec<tokio::task::JoinHandle<()>>) {
+    let (tx, rx) = mpsc::channel::<Datagram>(8192);
+    let readers = sockets
+        .iter()
+        .enumerate()
+        .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
+        .collect();
+    (rx, readers)
+}
+
 /// The scenario's `[[vehicles]]`.
 fn scenario_vehicles(sc: &Scenario) -> Result<Vec<VehicleSpec>> {
     if sc.file.vehicles.is_empty() {
@@ -422,13 +436,7 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     });
     eprint!("{map}");
 
-    let (tx, mut rx) = mpsc::channel::<Datagram>(8192);
-    let readers: Vec<_> = sockets
-        .iter()
-        .enumerate()
-        .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
-        .collect();
-    drop(tx);
+    let (mut rx, readers) = spawn_readers(&sockets, &clock);
     let real_time = {
         #[cfg(feature = "sitl")]
         let r = opts.sitl.as_ref().is_none_or(|s| !s.lockstep);

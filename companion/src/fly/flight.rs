@@ -149,9 +149,10 @@ impl FlightCore {
         &self.out.timing
     }
 
-    /// Closes the open timing window at `now`: the last, partial one at the end of a run.
-    pub fn close_window(&mut self, now: Duration) -> WindowReport {
-        self.out.timing.close_window(self.now.max(now))
+    /// Closes the open timing window at the core's time: the last, partial one at the end of
+    /// a run.
+    pub fn close_window(&mut self) -> WindowReport {
+        self.out.timing.close_window(self.now)
     }
 
     /// The wall time from the telemetry that completed a step to vehicle `i`'s set-point

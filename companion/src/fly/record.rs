@@ -13,7 +13,6 @@ use crate::timing::verdict::Verdict;
 use anyhow::{Context, Result};
 use proto::Scenario;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 /// Events kept in memory for the caller (tests read them); later ones are only logged.
 const EVENTS_KEPT: usize = 10_000;
@@ -155,7 +154,7 @@ impl FlightRecord {
     ) -> Result<Finished> {
         self.flush_tlog(core)?;
         self.tlog.flush()?;
-        let last = core.close_window(Duration::ZERO);
+        let last = core.close_window();
         self.log.window(last)?;
         let outcome = self
             .outcome

@@ -2,7 +2,7 @@
 //! duration, and the files (timing.jsonl, timing.json, the rotated .tlog).
 
 use super::{MonitorCore, Output};
-use crate::fly::driver::{Clock, Datagram, bind, read_loop};
+use crate::fly::driver::{Clock, bind, spawn_readers};
 use crate::fly::tlog::Tlog;
 use crate::timing::RunTiming;
 use crate::timing::log::{WindowLog, cpu_seconds, rss_kib};
@@ -13,7 +13,6 @@ use proto::scenario::Soak;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
 
 #[derive(Clone, Debug)]
 pub struct MonitorOptions {
@@ -59,13 +58,7 @@ pub async fn monitor(opts: MonitorOptions) -> Result<MonitorReport> {
         );
         sockets.push(Arc::new(s));
     }
-    let (tx, mut rx) = mpsc::channel::<Datagram>(8192);
-    let readers: Vec<_> = sockets
-        .iter()
-        .enumerate()
-        .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
-        .collect();
-    drop(tx);
+    let (mut rx, readers) = spawn_readers(&sockets, &clock);
     let mut tlog = Tlog::create(
         &opts.out,
         "monitor",

@@ -254,6 +254,29 @@ pub fn tick(v: &f64) -> String {
     s.trim_end_matches('0').to_owned()
 }
 
+/// A line in the chart, dashed for references, decimated for long runs.
+pub fn draw_line<X, Y>(
+    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
+    s: &Series,
+) -> FigResult<()>
+where
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    let style = s.color.stroke_width(s.width);
+    if s.dashed {
+        chart.draw_series(DashedLineSeries::new(
+            s.points.iter().copied(),
+            10,
+            6,
+            style,
+        ))?;
+    } else {
+        chart.draw_series(LineSeries::new(decimate(&s.points), style))?;
+    }
+    Ok(())
+}
+
 /// A line of a time-series figure.
 #[derive(Clone, Debug)]
 pub struct Series {
@@ -368,17 +391,7 @@ impl TimeFigure<'_> {
             }
             mesh.draw()?;
             for s in &self.series {
-                let style = s.color.stroke_width(s.width);
-                if s.dashed {
-                    chart.draw_series(DashedLineSeries::new(
-                        s.points.iter().copied(),
-                        10,
-                        6,
-                        style,
-                    ))?;
-                } else {
-                    chart.draw_series(LineSeries::new(decimate(&s.points), style))?;
-                }
+                draw_line(&mut chart, s)?;
             }
             draw_legend(&legend_area, &entries)?;
             root.present()?;

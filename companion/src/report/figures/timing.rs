@@ -69,28 +69,7 @@ pub fn planned(t: &TimingData) -> Vec<(&'static str, Draw)> {
     out
 }
 
-/// A line in the chart, dashed for references.
-fn draw_line<X, Y>(
-    chart: &mut ChartContext<'_, SVGBackend<'_>, Cartesian2d<X, Y>>,
-    s: &Series,
-) -> FigResult<()>
-where
-    X: Ranged<ValueType = f64>,
-    Y: Ranged<ValueType = f64>,
-{
-    let style = s.color.stroke_width(s.width);
-    if s.dashed {
-        chart.draw_series(DashedLineSeries::new(
-            s.points.iter().copied(),
-            10,
-            6,
-            style,
-        ))?;
-    } else {
-        chart.draw_series(LineSeries::new(decimate(&s.points), style))?;
-    }
-    Ok(())
-}
+pub(super) use crate::report::plot::draw_line;
 
 /// The legend of every named series once, and the band of unjudged windows if drawn.
 fn legend_of<'a>(series: impl IntoIterator<Item = &'a Series>, bands: bool) -> Vec<LegendEntry> {
