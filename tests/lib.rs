@@ -44,50 +44,19 @@ pub fn require(why: &str) {
     eprintln!("SKIPPED: {why}");
 }
 
+#[path = "venv.rs"]
+mod venv;
+
 /// A Python virtual environment under the build directory with `packages` installed, created
-/// on first use. `None` (after saying why, see [`require`]) when the package registry cannot
-/// be reached, so a test that needs it skips there and only there; any other failure panics.
-/// `base` is the test's `CARGO_TARGET_TMPDIR`.
+/// on first use. `None` (after saying why, see [`require`]) when python3 or the package
+/// registry is missing, so a test that needs it skips there and only there; any other failure
+/// panics. `base` is the test's `CARGO_TARGET_TMPDIR`.
 pub fn python_venv(base: &str, name: &str, packages: &[&str]) -> Option<PathBuf> {
-    use std::process::Command;
-    let dir = PathBuf::from(base).join(format!("venv-{name}"));
-    let python = dir.join("bin").join("python");
-    let stamp = dir.join(".installed");
-    if stamp.exists() {
-        return Some(python);
-    }
-    let ok = Command::new("python3")
-        .args(["-m", "venv"])
-        .arg(&dir)
-        .status()
-        .expect("python3 must be installed to run this test");
-    assert!(ok.success(), "python3 -m venv {} failed", dir.display());
-    let out = Command::new(&python)
-        .args(["-m", "pip", "install", "--disable-pip-version-check", "-q"])
-        .args(packages)
-        .output()
-        .expect("run pip");
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        let unreachable = [
-            "NewConnectionError",
-            "Max retries exceeded",
-            "Temporary failure in name resolution",
-            "Network is unreachable",
-            "Could not find a version that satisfies",
-            "No matching distribution",
-        ]
-        .iter()
-        .any(|s| err.contains(s));
-        if unreachable {
-            let first = err.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
-            require(&format!(
-                "the Python package registry is unreachable, cannot install {packages:?}: {first}"
-            ));
-            return None;
+    match venv::create(std::path::Path::new(base), name, packages) {
+        Ok(python) => Some(python),
+        Err(why) => {
+            require(&why.to_string());
+            None
         }
-        panic!("pip install {packages:?} failed:\n{err}");
     }
-    std::fs::write(&stamp, "").unwrap();
-    Some(python)
 }

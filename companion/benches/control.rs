@@ -1,14 +1,37 @@
 //! Control-step and whole-run benchmarks.
 //!
 //! `cargo bench -p companion --bench control`
+//!
+//! `numpy_anchor` times the reference narrow-passage run beside a numpy port of the published
+//! loop (`benches/numpy_reference.py`, in a venv it creates under the target directory) and
+//! prints both medians and their ratio: `cargo bench -p companion --bench control -- numpy_anchor`.
+
+mod anchor;
 
 use companion::sim::Simulation;
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{
+    BenchmarkId, Criterion, SamplingMode, Throughput, criterion_group, criterion_main,
+};
 use proto::vshape::{desired_position, leader_index};
 use proto::world::narrow_passage;
 use proto::{Controller, Params, Scenario, UavState, World, v2};
 use std::hint::black_box;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+const REFERENCE: &str = "configs/reference/narrow-passage.toml";
+
+fn repo_file(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+}
+
+/// One whole offline run to the goal, as `companion simulate` does it without outputs.
+fn run_to_goal(sc: &Scenario) -> Simulation {
+    let mut sim = Simulation::new(sc, 1).unwrap();
+    let outcome = sim.run(|_| {});
+    assert!(outcome.reached_goal);
+    sim
+}
 
 /// n UAVs on their slots of a V with 5 % jitter, so every pair term is evaluated.
 fn spread_v(n: usize, params: &Params) -> Vec<UavState> {
@@ -47,33 +70,79 @@ fn control_step(c: &mut Criterion) {
 }
 
 fn narrow_passage_run(c: &mut Criterion) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let mut group = c.benchmark_group("narrow_passage_run");
     group.sample_size(30);
     for (name, file) in [
         ("default", "configs/narrow-passage.toml"),
-        ("reference", "configs/reference/narrow-passage.toml"),
+        ("reference", REFERENCE),
     ] {
-        let sc = Scenario::load(&root.join(file)).unwrap();
+        let sc = Scenario::load(&repo_file(file)).unwrap();
         group.bench_function(name, |b| {
-            b.iter(|| {
-                let mut sim = Simulation::new(&sc, 1).unwrap();
-                let outcome = sim.run(|_| {});
-                assert!(outcome.reached_goal);
-                black_box(outcome.steps)
-            })
+            b.iter(|| black_box(run_to_goal(&sc).step_index()))
         });
     }
     group.finish();
+}
+
+/// Our reference-profile run and the numpy port of the published loop, in one group and one
+/// process, checked to compute the same run first; prints one line with both medians.
+fn numpy_anchor(c: &mut Criterion) {
+    let path = repo_file(REFERENCE);
+    let sc = Scenario::load(&path).unwrap();
+    let ours = run_to_goal(&sc);
+    let (checked, mut numpy) = match anchor::start(&path, &ours) {
+        Ok(started) => started,
+        Err(why) => {
+            println!("numpy anchor skipped: {why}");
+            return;
+        }
+    };
+    let mut group = c.benchmark_group("numpy_anchor");
+    let rust_samples = 30;
+    let mut rust = anchor::Samples::default();
+    group.sample_size(rust_samples);
+    group.bench_function("rust_reference", |b| {
+        b.iter_custom(|iters| {
+            let t = Instant::now();
+            for _ in 0..iters {
+                black_box(run_to_goal(&sc).step_index());
+            }
+            rust.record(iters, t.elapsed())
+        })
+    });
+    // A numpy run takes tenths of a second: a few runs per sample, each sample alike.
+    let numpy_samples = 10;
+    let mut py = anchor::Samples::default();
+    group
+        .sample_size(numpy_samples)
+        .sampling_mode(SamplingMode::Flat)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(8));
+    group.bench_function("numpy_reference", |b| {
+        b.iter_custom(|iters| py.record(iters, numpy.time(iters)))
+    });
+    group.finish();
+    drop(numpy);
+    if let (Some(r), Some(p)) = (rust.median(rust_samples), py.median(numpy_samples)) {
+        println!(
+            "reference narrow-passage run: rust {}, numpy {} (numpy {}), ratio {:.0}x, same {} \
+             steps, final positions within {:.0e} m",
+            anchor::human(r),
+            anchor::human(p),
+            checked.numpy_version,
+            p.as_secs_f64() / r.as_secs_f64(),
+            checked.steps,
+            checked.max_position_diff
+        );
+    }
 }
 
 /// `companion simulate` as a user runs it: the whole process (start, scenario parsing, the run,
 /// trajectory.csv, metrics.csv, summary.json) into a fresh directory, without the figures.
 /// The floor beside it is the same binary printing its version: process start alone.
 fn simulate_process(c: &mut Criterion) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let exe = env!("CARGO_BIN_EXE_companion");
-    let scenario = root.join("configs/narrow-passage.toml");
+    let scenario = repo_file("configs/narrow-passage.toml");
     let base = std::env::temp_dir().join(format!("simulate-bench-{}", std::process::id()));
     let mut group = c.benchmark_group("simulate_process");
     group.sample_size(30);
@@ -109,5 +178,11 @@ fn simulate_process(c: &mut Criterion) {
     let _ = std::fs::remove_dir_all(&base);
 }
 
-criterion_group!(benches, control_step, narrow_passage_run, simulate_process);
+criterion_group!(
+    benches,
+    control_step,
+    narrow_passage_run,
+    numpy_anchor,
+    simulate_process
+);
 criterion_main!(benches);

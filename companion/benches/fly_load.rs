@@ -2,7 +2,8 @@
 //! real time, with the SITL on its own thread so the companion's CPU can be measured alone;
 //! and the lock-stepped narrow-passage flight of 5 vehicles.
 //!
-//! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the flight).
+//! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the real-time
+//! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part).
 
 use companion::fly::{FlyOptions, SitlOptions, fly};
 use proto::Scenario;
@@ -75,31 +76,34 @@ fn load_100(root: &Path, seconds: f64) {
     // The SITL on its own thread and runtime.
     let (tx, rx) = std::sync::mpsc::channel();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl = std::thread::spawn({
-        let origins = origins.clone();
-        move || {
-            let rt = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .unwrap();
-            rt.block_on(async move {
-                let mut cfg = SimConfig::loopback(Flavour::Px4, n);
-                cfg.origins = origins;
-                cfg.time = TimeMode::RealTime { speedup: 1.0 };
-                cfg.boot_delay = Some(Duration::from_secs(2));
-                let h = Sim::spawn(cfg).await.unwrap();
-                let ports: Vec<String> = h
-                    .ports()
-                    .vehicles
-                    .iter()
-                    .map(|v| format!("udpout:{}", v.local))
-                    .collect();
-                tx.send(ports).unwrap();
-                let _ = stop_rx.await;
-                h.stop().await
-            })
-        }
-    });
+    let sitl = std::thread::Builder::new()
+        .name("sitl".into())
+        .spawn({
+            let origins = origins.clone();
+            move || {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap();
+                rt.block_on(async move {
+                    let mut cfg = SimConfig::loopback(Flavour::Px4, n);
+                    cfg.origins = origins;
+                    cfg.time = TimeMode::RealTime { speedup: 1.0 };
+                    cfg.boot_delay = Some(Duration::from_secs(2));
+                    let h = Sim::spawn(cfg).await.unwrap();
+                    let ports: Vec<String> = h
+                        .ports()
+                        .vehicles
+                        .iter()
+                        .map(|v| format!("udpout:{}", v.local))
+                        .collect();
+                    tx.send(ports).unwrap();
+                    let _ = stop_rx.await;
+                    h.stop().await
+                })
+            }
+        })
+        .unwrap();
     let ports = rx.recv().unwrap();
     file.vehicles = ports
         .iter()
@@ -118,9 +122,9 @@ fn load_100(root: &Path, seconds: f64) {
         .build()
         .unwrap();
     let (cpu0, wall0) = (thread_cpu(), Instant::now());
-    let r = rt
-        .block_on(fly(FlyOptions::new(sc, 1, out.clone())))
-        .unwrap();
+    let mut fo = FlyOptions::new(sc, 1, out.clone());
+    fo.quiet_streams = std::env::var("FLY_LOAD_QUIET").ok().map(|v| v == "1");
+    let r = rt.block_on(fly(fo)).unwrap();
     let (cpu, wall) = (thread_cpu() - cpu0, wall0.elapsed());
     let _ = stop_tx.send(());
     let sitl_summary = sitl.join().unwrap();
@@ -157,7 +161,74 @@ fn load_100(root: &Path, seconds: f64) {
         percentile(col("setpoint_jitter_ms", "p99"), 0.5),
         sitl_summary.collisions.len()
     );
-    let _ = std::fs::remove_dir_all(&out);
+    for v in vs
+        .iter()
+        .filter(|v| v["telemetry_rate_hz"].as_f64() < Some(45.0))
+    {
+        let k = v["system_id"].as_u64().unwrap() as usize - 1;
+        println!("  sitl side: {:?}", sitl_summary.vehicles[k]);
+        println!(
+            "  slow telemetry: system {} {} Hz, {} samples, sequence gaps {}, inter-arrival {}",
+            v["system_id"],
+            v["telemetry_rate_hz"],
+            v["telemetry_samples"],
+            v["sequence_gaps"],
+            v["telemetry_inter_arrival_ms"]
+        );
+    }
+    if std::env::var_os("FLY_LOAD_KEEP").is_some() {
+        println!("  run directory kept: {}", out.display());
+    } else {
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    let periods = r.summary.steps.clamp(100, 1000) as usize;
+    let floor = send_floor(n, periods);
+    let p99 = |k: usize| percentile(floor[k].clone(), 0.99);
+    let floor_p99: Vec<f64> = (0..n).map(p99).collect();
+    let (median_floor, worst_floor) = (
+        percentile(floor_p99.clone(), 0.5),
+        percentile(floor_p99, 1.0),
+    );
+    let (median, worst) = (
+        percentile(col("telemetry_to_setpoint_us", "p99"), 0.5),
+        percentile(col("telemetry_to_setpoint_us", "p99"), 1.0),
+    );
+    println!(
+        "  floor, sending the same {n} frames back to back from {n} sockets at 50 Hz ({periods} periods): p99 median vehicle {median_floor:.0} us, worst {worst_floor:.0} us; latency p99 / floor: median vehicle {:.2}x, worst vehicle {:.2}x",
+        median / median_floor,
+        worst / worst_floor
+    );
+}
+
+/// The floor of the telemetry-to-set-point latency: every 20 ms, one frame from each of `n`
+/// sockets (one per vehicle, as the companion's), back to back; per vehicle, the time from
+/// the start of the period until its frame has left, over `periods` periods (us).
+fn send_floor(n: usize, periods: usize) -> Vec<Vec<f64>> {
+    let bind = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let from: Vec<_> = (0..n).map(|_| bind()).collect();
+    let to: Vec<_> = (0..n).map(|_| bind()).collect();
+    let addrs: Vec<_> = to.iter().map(|s| s.local_addr().unwrap()).collect();
+    for s in &to {
+        s.set_nonblocking(true).unwrap();
+    }
+    let frame = [0u8; 63];
+    let mut buf = [0u8; 2048];
+    let mut out = vec![Vec::with_capacity(periods); n];
+    let start = Instant::now();
+    for k in 0..periods {
+        let at = start + Duration::from_millis(20 * k as u64);
+        std::thread::sleep(at.saturating_duration_since(Instant::now()));
+        let t0 = Instant::now();
+        for (i, s) in from.iter().enumerate() {
+            s.send_to(&frame, addrs[i]).unwrap();
+            out[i].push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+        // Drained off the clock, so no receive buffer fills.
+        for s in &to {
+            while s.recv(&mut buf).is_ok() {}
+        }
+    }
+    out
 }
 
 /// One flight of `sc` against the bundled SITL as `o` says, on the runtime `fly` would use:
@@ -252,7 +323,16 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(20.0);
-    lockstep_narrow_passage(&root);
-    lockstep_scale(&root);
-    load_100(&root, seconds);
+    // FLY_LOAD_ONLY=narrow|scale|realtime runs one part.
+    let only = std::env::var("FLY_LOAD_ONLY").ok();
+    let run = |part: &str| only.as_deref().is_none_or(|o| o == part);
+    if run("narrow") {
+        lockstep_narrow_passage(&root);
+    }
+    if run("scale") {
+        lockstep_scale(&root);
+    }
+    if run("realtime") {
+        load_100(&root, seconds);
+    }
 }

@@ -6,6 +6,7 @@ use super::flight::{CoreOptions, FlightCore, SoakRun};
 use super::outbox::{Output, Transmit};
 pub(crate) use super::progress::ProgressLine;
 use super::record::FlightRecord;
+use super::sockets::{Outgoing, SEND_BATCH, Sockets};
 use super::spec::VehicleSpec;
 use crate::metrics::Summary;
 use anyhow::{Context, Result, bail};
@@ -16,12 +17,9 @@ use proto::clock::SharedClock;
 use proto::endpoint::Endpoint;
 use proto::wire::Packer;
 use std::collections::VecDeque;
-use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
-use tokio::net::UdpSocket;
-use tokio::sync::mpsc;
 
 #[cfg(feature = "sitl")]
 pub use sitl_sim::rig::RigOptions as SitlOptions;
@@ -157,6 +155,10 @@ impl Clock {
     }
 }
 
+/// Datagrams taken in per wake-up at most, so timers and Ctrl-C are still seen under a flood.
+const RECEIVE_BATCH: usize = 64;
+
+#[derive(Debug)]
 pub(crate) struct Datagram {
     pub link: usize,
     pub from: SocketAddr,
@@ -165,50 +167,6 @@ pub(crate) struct Datagram {
     pub at: Instant,
     /// Flight-clock time of receipt.
     pub t: Duration,
-}
-
-pub(crate) async fn read_loop(
-    link: usize,
-    sock: Arc<UdpSocket>,
-    clock: Clock,
-    tx: mpsc::Sender<Datagram>,
-) {
-    let mut buf = vec![0u8; 65_536];
-    loop {
-        match sock.recv_from(&mut buf).await {
-            Ok((len, from)) => {
-                let d = Datagram {
-                    link,
-                    from,
-                    bytes: buf[..len].to_vec(),
-                    at: Instant::now(),
-                    t: clock.now(),
-                };
-                if tx.send(d).await.is_err() {
-                    return;
-                }
-            }
-            Err(e) => {
-                // An ICMP "port unreachable" for an earlier send: not fatal, but do not spin.
-                tracing::debug!(error = %e, "recv_from failed");
-                tokio::time::sleep(Duration::from_millis(1)).await;
-            }
-        }
-    }
-}
-
-/// A reader task per socket, all feeding one channel (datagrams carry their link index).
-pub(crate) fn spawn_readers(
-    sockets: &[Arc<UdpSocket>],
-    clock: &Clock,
-) -> (mpsc::Receiver<Datagram>, Vec<tokio::task::JoinHandle<()>>) {
-    let (tx, rx) = mpsc::channel::<Datagram>(8192);
-    let readers = sockets
-        .iter()
-        .enumerate()
-        .map(|(k, s)| tokio::spawn(read_loop(k, s.clone(), clock.clone(), tx.clone())))
-        .collect();
-    (rx, readers)
 }
 
 /// The scenario's `[[vehicles]]`.
@@ -254,23 +212,6 @@ pub fn port_map(specs: &[VehicleSpec], local: impl Fn(usize) -> String) -> Strin
     s
 }
 
-pub(crate) async fn bind(ep: Endpoint) -> Result<UdpSocket> {
-    let addr = match ep {
-        Endpoint::UdpIn(a) => a,
-        Endpoint::UdpOut(a) => {
-            let host = if a.ip().is_loopback() {
-                IpAddr::V4(Ipv4Addr::LOCALHOST)
-            } else {
-                IpAddr::V4(Ipv4Addr::UNSPECIFIED)
-            };
-            SocketAddr::new(host, 0)
-        }
-    };
-    UdpSocket::bind(addr).await.with_context(|| {
-        format!("cannot bind {ep} (local {addr}): is another program using the port?")
-    })
-}
-
 /// The runtime a flight runs on. Lock-stepped with the bundled SITL, the two take turns, so a
 /// second thread would only add a cross-thread wake-up per turn (the narrow passage: 0.17-0.21 s
 /// on one thread, 0.46-0.55 s on two); otherwise two workers.
@@ -294,64 +235,60 @@ pub fn runtime(opts: &FlyOptions) -> std::io::Result<tokio::runtime::Runtime> {
     }
 }
 
-/// Sends at most `limit` datagrams of `pending`, consecutive frames for one destination from
-/// one socket packed together (`proto::wire::Packer`); returns how many datagrams left.
+/// Sends at most `limit` datagrams of `pending`, consecutive frames for one destination
+/// from one link packed together (`proto::wire::Packer`); returns how many datagrams left.
+/// A set-point's latency is taken when its datagram has left.
 async fn send_packed(
-    sockets: &[Arc<UdpSocket>],
+    sockets: &Sockets,
     pending: &mut VecDeque<Transmit>,
     limit: usize,
     core: &mut FlightCore,
     trigger: Option<Instant>,
 ) -> u64 {
-    let mut sent = 0;
-    let mut datagrams = 0;
+    let mut batch: Vec<Outgoing> = Vec::new();
+    // Per datagram of `batch`, the vehicles whose set-points it carries.
+    let mut setpoints: Vec<(usize, usize)> = Vec::new();
     let mut packer = Packer::default();
     let mut dest = None;
-    while datagrams < limit
-        && let Some(t) = pending.pop_front()
-    {
+    while let Some(t) = pending.pop_front() {
         let key = (t.link, t.to);
         if !packer.is_empty() && (dest != Some(key) || !packer.fits(&t.bytes)) {
-            sent += send_datagram(sockets, dest, packer.take()).await;
-            datagrams += 1;
-            if datagrams >= limit {
+            let (link, to) = dest.expect("a packed datagram has a destination");
+            batch.push(Outgoing {
+                link,
+                to,
+                bytes: packer.take(),
+            });
+            if batch.len() >= limit {
                 pending.push_front(t);
-                return sent;
+                break;
             }
         }
-        if let (true, Some(at)) = (t.setpoint, trigger) {
-            core.record_latency(t.vehicle, at.elapsed().as_micros() as u64);
+        if t.setpoint {
+            setpoints.push((batch.len(), t.vehicle));
         }
         dest = Some(key);
         packer.push(&t.bytes);
     }
-    if !packer.is_empty() {
-        sent += send_datagram(sockets, dest, packer.take()).await;
+    if let (false, Some((link, to))) = (packer.is_empty(), dest) {
+        batch.push(Outgoing {
+            link,
+            to,
+            bytes: packer.take(),
+        });
+    }
+    let mut sent = 0;
+    let mut marks = setpoints.iter().peekable();
+    for (c, chunk) in batch.chunks(SEND_BATCH).enumerate() {
+        sent += sockets.send(chunk).await;
+        let end = c * SEND_BATCH + chunk.len();
+        while let Some(&(_, v)) = marks.next_if(|(k, _)| *k < end) {
+            if let Some(at) = trigger {
+                core.record_latency(v, at.elapsed().as_micros() as u64);
+            }
+        }
     }
     sent
-}
-
-/// Sends one datagram (waiting for the socket if it is full); 1 when it left.
-async fn send_datagram(
-    sockets: &[Arc<UdpSocket>],
-    dest: Option<(usize, SocketAddr)>,
-    bytes: Vec<u8>,
-) -> u64 {
-    let Some((link, to)) = dest else { return 0 };
-    let sock = &sockets[link];
-    let sent = match sock.try_send_to(&bytes, to) {
-        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-            sock.send_to(&bytes, to).await.map(|_| ())
-        }
-        r => r.map(|_| ()),
-    };
-    match sent {
-        Ok(()) => 1,
-        Err(e) => {
-            tracing::debug!(error = %e, %to, "send failed");
-            0
-        }
-    }
 }
 
 fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
@@ -424,19 +361,11 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     )
     .with_context(|| format!("{}: field `vehicles`", sc.source.display()))?;
 
-    let mut sockets = Vec::new();
-    for ep in core.endpoints().to_vec() {
-        sockets.push(Arc::new(bind(ep).await?));
-    }
-    let map = port_map(&specs, |i| {
-        sockets[core.link_of(i)]
-            .local_addr()
-            .map(|a| a.to_string())
-            .unwrap_or_default()
-    });
+    let sockets = Sockets::bind(core.endpoints()).await?;
+    let map = port_map(&specs, |i| sockets.local_addr(core.link_of(i)));
     eprint!("{map}");
 
-    let (mut rx, readers) = spawn_readers(&sockets, &clock);
+    let (mut rx, readers) = sockets.spawn_readers(&clock);
     let real_time = {
         #[cfg(feature = "sitl")]
         let r = opts.sitl.as_ref().is_none_or(|s| !s.lockstep);
@@ -462,21 +391,32 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
     #[cfg(feature = "sitl")]
     let mut sent_at_handover = 0u64;
     let mut pending: VecDeque<Transmit> = VecDeque::new();
+    let mut events = Vec::new();
+    let sleep = tokio::time::sleep_until(Instant::now().into());
+    tokio::pin!(sleep);
     loop {
         // Everything the core has to say, then when it next needs us.
         let deadline = loop {
             match core.poll_output() {
                 Output::Transmit(t) => pending.push_back(t),
-                Output::Event(e) => rec.on_event(e)?,
+                Output::Event(e) => events.push(e),
                 Output::Timeout(d) => break d,
             }
         };
-        // Taking turns, at most a turn's worth goes out at once (below).
+        // Set-points go out before the step's record is written (latency); taking turns, at
+        // most a turn's worth at once (below), except the last words after the outcome.
         #[cfg(feature = "sitl")]
-        let taking_turns = turns.is_some() && rec.outcome().is_none();
+        let taking_turns = turns.is_some();
         #[cfg(not(feature = "sitl"))]
         let taking_turns = false;
         if !taking_turns {
+            datagrams_sent +=
+                send_packed(&sockets, &mut pending, usize::MAX, &mut core, trigger).await;
+        }
+        for e in events.drain(..) {
+            rec.on_event(e)?;
+        }
+        if taking_turns && rec.outcome().is_some() {
             datagrams_sent +=
                 send_packed(&sockets, &mut pending, usize::MAX, &mut core, trigger).await;
         }
@@ -542,13 +482,27 @@ pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
             continue;
         }
         trigger = None;
+        let wake = clock.wake_at(deadline).into();
+        if sleep.deadline() != wake {
+            sleep.as_mut().reset(wake);
+        }
         tokio::select! {
             d = rx.recv() => {
                 let Some(d) = d else { bail!("every socket closed") };
                 core.handle_datagram(d.t, d.link, d.from, &d.bytes);
                 trigger = Some(d.at);
+                // What is already queued, one wake-up for all, until the core has something
+                // to say.
+                for _ in 1..RECEIVE_BATCH {
+                    if core.has_output() {
+                        break;
+                    }
+                    let Ok(d) = rx.try_recv() else { break };
+                    core.handle_datagram(d.t, d.link, d.from, &d.bytes);
+                    trigger = Some(d.at);
+                }
             }
-            _ = tokio::time::sleep_until(clock.wake_at(deadline).into()) => {
+            _ = &mut sleep => {
                 core.handle_timeout(clock.now());
             }
             r = &mut ctrl_c, if !interrupted => {

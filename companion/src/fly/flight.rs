@@ -179,6 +179,13 @@ impl FlightCore {
         self.vehicles[slots[proto::vshape::leader_index(slots.len())]].position()
     }
 
+    /// Whether `poll_output` has more than the next deadline to hand out: a driver with more
+    /// datagrams queued takes them in only while this is false, so what a datagram caused is
+    /// never held back behind the next ones.
+    pub fn has_output(&self) -> bool {
+        !self.out.queue.is_empty()
+    }
+
     pub fn poll_output(&mut self) -> Output {
         if let Some(o) = self.out.queue.pop_front() {
             return o;

@@ -16,6 +16,7 @@ pub mod outbox;
 mod progress;
 pub mod record;
 pub mod routing;
+pub(crate) mod sockets;
 pub mod spec;
 mod startup;
 pub mod timing;

@@ -2,7 +2,8 @@
 //! duration, and the files (timing.jsonl, timing.json, the rotated .tlog).
 
 use super::{MonitorCore, Output};
-use crate::fly::driver::{Clock, bind, spawn_readers};
+use crate::fly::driver::Clock;
+use crate::fly::sockets::{Outgoing, Sockets};
 use crate::fly::tlog::Tlog;
 use crate::timing::RunTiming;
 use crate::timing::log::{WindowLog, cpu_seconds, rss_kib};
@@ -11,7 +12,6 @@ use anyhow::{Context, Result, bail};
 use proto::endpoint::Endpoint;
 use proto::scenario::Soak;
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 #[derive(Clone, Debug)]
@@ -49,16 +49,11 @@ pub async fn monitor(opts: MonitorOptions) -> Result<MonitorReport> {
         opts.heartbeat,
         Some(epoch),
     );
-    let mut sockets = Vec::new();
-    for ep in &opts.endpoints {
-        let s = bind(*ep).await?;
-        eprintln!(
-            "listening: {ep} (local {})",
-            s.local_addr().map(|a| a.to_string()).unwrap_or_default()
-        );
-        sockets.push(Arc::new(s));
+    let sockets = Sockets::bind(&opts.endpoints).await?;
+    for (link, ep) in opts.endpoints.iter().enumerate() {
+        eprintln!("listening: {ep} (local {})", sockets.local_addr(link));
     }
-    let (mut rx, readers) = spawn_readers(&sockets, &clock);
+    let (mut rx, readers) = sockets.spawn_readers(&clock);
     let mut tlog = Tlog::create(
         &opts.out,
         "monitor",
@@ -74,9 +69,7 @@ pub async fn monitor(opts: MonitorOptions) -> Result<MonitorReport> {
         let deadline = loop {
             match core.poll_output() {
                 Output::Transmit { link, to, bytes } => {
-                    if let Err(e) = sockets[link].send_to(&bytes, to).await {
-                        tracing::debug!(error = %e, %to, "send failed");
-                    }
+                    sockets.send(&[Outgoing { link, to, bytes }]).await;
                 }
                 Output::Window(w) => log.window(*w)?,
                 Output::Timeout(d) => break d,

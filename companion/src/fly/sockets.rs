@@ -1,0 +1,380 @@
+//! The sockets under a flight or a monitor. Every `udpout` link shares one local socket (per
+//! bind address): a burst of telemetry from a hundred vehicles is then one reader's wake-up
+//! and a few `recvmmsg` calls instead of a hundred tasks woken, and a step's set-points leave
+//! in a few `sendmmsg` calls. A datagram's link is told by its source address, which for a
+//! `udpout` link is the configured one; anything else goes to the socket's first link, whose
+//! routing refuses it as it refused a stranger before. A `udpin` link keeps its own socket,
+//! bound where the scenario says.
+
+use super::driver::{Clock, Datagram};
+use anyhow::{Context, Result};
+use proto::endpoint::Endpoint;
+use rustc_hash::FxHashMap;
+use std::net::{IpAddr, Ipv4Addr, SocketAddr};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+/// Datagrams per `recvmmsg` / `sendmmsg` call. A send batch is also how many datagrams go
+/// out before the first of them is counted as sent (latency), so it stays small.
+const RECV_BATCH: usize = 32;
+pub(crate) const SEND_BATCH: usize = 16;
+/// Receive slot size: MAVLink over UDP packs frames up to an MTU; a larger datagram is cut
+/// here and its tail parsed as garbage (and logged).
+const SLOT: usize = 8192;
+/// Kernel buffers asked for on a shared socket (the kernel caps them at its maximum): a
+/// burst of every vehicle's telemetry must fit while the reader is busy.
+const SHARED_BUFFER: usize = 4 << 20;
+
+/// Which link a datagram on one socket belongs to.
+#[derive(Debug, Default)]
+struct Demux {
+    by_peer: FxHashMap<SocketAddr, usize>,
+    first: usize,
+}
+
+impl Demux {
+    fn link(&self, from: SocketAddr) -> usize {
+        self.by_peer.get(&from).copied().unwrap_or(self.first)
+    }
+}
+
+/// One datagram to send from `link`'s socket to `to`.
+#[derive(Debug)]
+pub(crate) struct Outgoing {
+    pub link: usize,
+    pub to: SocketAddr,
+    pub bytes: Vec<u8>,
+}
+
+pub(crate) struct Sockets {
+    socks: Vec<Arc<UdpSocket>>,
+    demux: Vec<Arc<Demux>>,
+    of_link: Vec<usize>,
+}
+
+/// The local address a link's socket binds: `udpin` where it says; `udpout` an ephemeral
+/// port on loopback for a loopback peer, on every interface otherwise.
+fn bind_address(ep: Endpoint) -> SocketAddr {
+    match ep {
+        Endpoint::UdpIn(a) => a,
+        Endpoint::UdpOut(a) => {
+            let host = if a.ip().is_loopback() {
+                IpAddr::V4(Ipv4Addr::LOCALHOST)
+            } else {
+                IpAddr::V4(Ipv4Addr::UNSPECIFIED)
+            };
+            SocketAddr::new(host, 0)
+        }
+    }
+}
+
+async fn bind(ep: Endpoint, addr: SocketAddr) -> Result<UdpSocket> {
+    UdpSocket::bind(addr).await.with_context(|| {
+        format!("cannot bind {ep} (local {addr}): is another program using the port?")
+    })
+}
+
+impl Sockets {
+    /// Opens the sockets for `endpoints` (one per link, in link order).
+    pub async fn bind(endpoints: &[Endpoint]) -> Result<Self> {
+        let mut s = Self {
+            socks: Vec::new(),
+            demux: Vec::new(),
+            of_link: Vec::with_capacity(endpoints.len()),
+        };
+        let mut shared: FxHashMap<SocketAddr, usize> = FxHashMap::default();
+        let mut demux: Vec<Demux> = Vec::new();
+        for (link, &ep) in endpoints.iter().enumerate() {
+            let addr = bind_address(ep);
+            let k = match (ep, shared.get(&addr)) {
+                (Endpoint::UdpOut(_), Some(&k)) => k,
+                _ => {
+                    let sock = bind(ep, addr).await?;
+                    if let Endpoint::UdpOut(_) = ep {
+                        shared.insert(addr, s.socks.len());
+                        grow_buffers(&sock);
+                    }
+                    s.socks.push(Arc::new(sock));
+                    demux.push(Demux {
+                        by_peer: FxHashMap::default(),
+                        first: link,
+                    });
+                    s.socks.len() - 1
+                }
+            };
+            if let Endpoint::UdpOut(peer) = ep {
+                demux[k].by_peer.insert(peer, link);
+            }
+            s.of_link.push(k);
+        }
+        s.demux = demux.into_iter().map(Arc::new).collect();
+        Ok(s)
+    }
+
+    /// The local address of `link`'s socket, for the port map.
+    pub fn local_addr(&self, link: usize) -> String {
+        self.socks[self.of_link[link]]
+            .local_addr()
+            .map(|a| a.to_string())
+            .unwrap_or_default()
+    }
+
+    /// A reader task per socket, all feeding one channel (datagrams carry their link).
+    pub fn spawn_readers(
+        &self,
+        clock: &Clock,
+    ) -> (mpsc::Receiver<Datagram>, Vec<tokio::task::JoinHandle<()>>) {
+        let (tx, rx) = mpsc::channel::<Datagram>(8192);
+        let readers = self
+            .socks
+            .iter()
+            .zip(&self.demux)
+            .map(|(s, d)| tokio::spawn(read_loop(s.clone(), d.clone(), clock.clone(), tx.clone())))
+            .collect();
+        (rx, readers)
+    }
+
+    /// Sends `batch` in order, consecutive datagrams of one socket a system call at a time
+    /// (waiting while a socket is full); returns how many left.
+    pub async fn send(&self, batch: &[Outgoing]) -> u64 {
+        let mut sent = 0;
+        let mut rest = batch;
+        while let Some(first) = rest.first() {
+            let k = self.of_link[first.link];
+            let run = rest
+                .iter()
+                .take_while(|o| self.of_link[o.link] == k)
+                .count();
+            sent += send_run(&self.socks[k], &rest[..run]).await;
+            rest = &rest[run..];
+        }
+        sent
+    }
+}
+
+/// Bigger kernel buffers for a socket many vehicles share; the defaults hold about two
+/// hundred small datagrams.
+fn grow_buffers(sock: &UdpSocket) {
+    use nix::sys::socket::{setsockopt, sockopt};
+    for r in [
+        setsockopt(sock, sockopt::RcvBuf, &SHARED_BUFFER),
+        setsockopt(sock, sockopt::SndBuf, &SHARED_BUFFER),
+    ] {
+        if let Err(e) = r {
+            tracing::debug!(error = %e, "cannot grow a socket buffer");
+        }
+    }
+}
+
+/// Sends datagrams all from one socket; counts those that left.
+async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
+    let mut done = 0;
+    while done < run.len() {
+        let chunk = &run[done..run.len().min(done + SEND_BATCH)];
+        match sock.try_io(tokio::io::Interest::WRITABLE, || mmsg::send(sock, chunk)) {
+            Ok(n) => done += n.max(1),
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                if sock.writable().await.is_err() {
+                    return done as u64;
+                }
+            }
+            Err(e) => {
+                // One datagram refused (e.g. no route to its destination): skip it.
+                tracing::debug!(error = %e, to = %chunk[0].to, "send failed");
+                done += 1;
+                continue;
+            }
+        }
+    }
+    done as u64
+}
+
+async fn read_loop(
+    sock: Arc<UdpSocket>,
+    demux: Arc<Demux>,
+    clock: Clock,
+    tx: mpsc::Sender<Datagram>,
+) {
+    let mut slots = vec![vec![0u8; SLOT]; RECV_BATCH];
+    let mut got: Vec<(usize, SocketAddr)> = Vec::with_capacity(RECV_BATCH);
+    loop {
+        if let Err(e) = sock.readable().await {
+            tracing::debug!(error = %e, "socket not readable");
+            return;
+        }
+        match sock.try_io(tokio::io::Interest::READABLE, || {
+            mmsg::recv(&sock, &mut slots, &mut got)
+        }) {
+            Ok(()) => {
+                let (at, t) = (Instant::now(), clock.now());
+                for (k, &(len, from)) in got.iter().enumerate() {
+                    let d = Datagram {
+                        link: demux.link(from),
+                        from,
+                        bytes: slots[k][..len.min(SLOT)].to_vec(),
+                        at,
+                        t,
+                    };
+                    if tx.send(d).await.is_err() {
+                        return;
+                    }
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) => {
+                // An ICMP "port unreachable" for an earlier send: not fatal, but do not spin.
+                tracing::debug!(error = %e, "receive failed");
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+        }
+    }
+}
+
+/// Many datagrams per system call where the kernel has it.
+#[cfg(target_os = "linux")]
+mod mmsg {
+    use super::Outgoing;
+    use nix::sys::socket::{MsgFlags, MultiHeaders, SockaddrStorage, recvmmsg, sendmmsg};
+    use std::io::{IoSlice, IoSliceMut};
+    use std::net::SocketAddr;
+    use std::os::fd::AsRawFd;
+
+    fn storage(a: SocketAddr) -> SockaddrStorage {
+        match a {
+            SocketAddr::V4(a) => SockaddrStorage::from(a),
+            SocketAddr::V6(a) => SockaddrStorage::from(a),
+        }
+    }
+
+    fn std_addr(a: &SockaddrStorage) -> Option<SocketAddr> {
+        if let Some(v4) = a.as_sockaddr_in() {
+            return Some(SocketAddr::V4((*v4).into()));
+        }
+        a.as_sockaddr_in6().map(|v6| SocketAddr::V6((*v6).into()))
+    }
+
+    /// Sends a prefix of `chunk`; how many datagrams left (at least one, or an error).
+    pub fn send(sock: &impl AsRawFd, chunk: &[Outgoing]) -> std::io::Result<usize> {
+        let iovs: Vec<[IoSlice<'_>; 1]> = chunk.iter().map(|o| [IoSlice::new(&o.bytes)]).collect();
+        let addrs: Vec<Option<SockaddrStorage>> =
+            chunk.iter().map(|o| Some(storage(o.to))).collect();
+        let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(chunk.len(), None);
+        let r = sendmmsg(
+            sock.as_raw_fd(),
+            &mut headers,
+            &iovs,
+            &addrs,
+            [],
+            MsgFlags::MSG_DONTWAIT,
+        )?;
+        Ok(r.count())
+    }
+
+    /// Receives what is queued, up to a datagram per slot, into `got` as (length, source).
+    pub fn recv(
+        sock: &impl AsRawFd,
+        slots: &mut [Vec<u8>],
+        got: &mut Vec<(usize, SocketAddr)>,
+    ) -> std::io::Result<()> {
+        got.clear();
+        let mut iovs: Vec<[IoSliceMut<'_>; 1]> =
+            slots.iter_mut().map(|s| [IoSliceMut::new(s)]).collect();
+        let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(iovs.len(), None);
+        let r = recvmmsg(
+            sock.as_raw_fd(),
+            &mut headers,
+            iovs.iter_mut(),
+            MsgFlags::MSG_DONTWAIT,
+            None,
+        )?;
+        for m in r {
+            if m.flags.contains(MsgFlags::MSG_TRUNC) {
+                tracing::warn!(slot = super::SLOT, "a datagram longer than a slot was cut");
+            }
+            let Some(from) = m.address.as_ref().and_then(std_addr) else {
+                continue;
+            };
+            got.push((m.bytes, from));
+        }
+        Ok(())
+    }
+}
+
+/// A datagram per system call elsewhere.
+#[cfg(not(target_os = "linux"))]
+mod mmsg {
+    use super::Outgoing;
+    use std::net::SocketAddr;
+
+    pub fn send(sock: &tokio::net::UdpSocket, chunk: &[Outgoing]) -> std::io::Result<usize> {
+        sock.try_send_to(&chunk[0].bytes, chunk[0].to).map(|_| 1)
+    }
+
+    pub fn recv(
+        sock: &tokio::net::UdpSocket,
+        slots: &mut [Vec<u8>],
+        got: &mut Vec<(usize, SocketAddr)>,
+    ) -> std::io::Result<()> {
+        got.clear();
+        let (len, from) = sock.try_recv_from(&mut slots[0])?;
+        got.push((len, from));
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hundred `udpout` peers on one shared socket: every datagram each sends arrives once,
+    /// on the link of its sender, and a batch sent to all reaches each peer.
+    #[tokio::test]
+    async fn shared_socket_demultiplexes_by_source_and_loses_nothing() {
+        let n = 100;
+        let peers: Vec<std::net::UdpSocket> = (0..n)
+            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
+            .collect();
+        let endpoints: Vec<Endpoint> = peers
+            .iter()
+            .map(|p| Endpoint::UdpOut(p.local_addr().unwrap()))
+            .collect();
+        let sockets = Sockets::bind(&endpoints).await.unwrap();
+        assert_eq!(sockets.socks.len(), 1);
+        let clock = Clock::Wall {
+            start: Instant::now(),
+        };
+        let (mut rx, readers) = sockets.spawn_readers(&clock);
+        let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
+        let rounds = 20;
+        for r in 0..rounds {
+            for (i, p) in peers.iter().enumerate() {
+                p.send_to(&[i as u8, r as u8], ours).unwrap();
+            }
+        }
+        let mut seen = vec![0usize; n];
+        for _ in 0..n * rounds {
+            let d = rx.recv().await.unwrap();
+            assert_eq!(d.bytes[0] as usize, d.link, "{d:?}");
+            seen[d.link] += 1;
+        }
+        assert!(seen.iter().all(|&c| c == rounds), "{seen:?}");
+        for r in readers {
+            r.abort();
+        }
+        let batch: Vec<Outgoing> = (0..n)
+            .map(|i| Outgoing {
+                link: i,
+                to: peers[i].local_addr().unwrap(),
+                bytes: vec![i as u8; 40],
+            })
+            .collect();
+        assert_eq!(sockets.send(&batch).await, n as u64);
+        let mut buf = [0u8; 64];
+        for (i, p) in peers.iter().enumerate() {
+            let (len, from) = p.recv_from(&mut buf).unwrap();
+            assert_eq!((len, buf[0] as usize, from), (40, i, ours));
+        }
+    }
+}
