@@ -3,7 +3,7 @@
 //! and the lock-stepped narrow-passage flight of 5 vehicles.
 //!
 //! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the real-time
-//! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part).
+//! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part, FLY_LOAD_N one scale).
 
 use companion::fly::{FlyOptions, SitlOptions, fly};
 use proto::Scenario;
@@ -44,7 +44,14 @@ fn open_field(root: &Path, n: usize, seconds: f64) -> proto::scenario::ScenarioF
 /// of formation flight): x real time, and the ratio to the socket floor of n datagrams each
 /// way per control period.
 fn lockstep_scale(root: &Path) {
-    for n in [100, 250, 1000] {
+    // FLY_LOAD_N=250 runs one size.
+    let only: Option<usize> = std::env::var("FLY_LOAD_N")
+        .ok()
+        .and_then(|v| v.parse().ok());
+    for n in [100, 250, 1000]
+        .into_iter()
+        .filter(|n| only.is_none_or(|o| o == *n))
+    {
         let sc = Scenario::from_file(open_field(root, n, 20.0), Path::new("open.toml")).unwrap();
         let (mut walls, mut speed) = (Vec::new(), Vec::new());
         for k in 0..3 {

@@ -6,13 +6,24 @@ use rustc_hash::FxHashMap;
 
 /// Points bucketed into square cells at least as large as the query radius, so every
 /// neighbour within the radius lies in the 3 x 3 block of cells around a point.
+///
+/// The points are kept sorted by cell, column-major, with their positions inline: the three
+/// cells of a block's column are one contiguous run, so a query reads memory in order
+/// instead of gathering scattered positions.
 #[derive(Clone, Debug, Default)]
 pub struct NeighbourGrid {
     cell: f64,
-    /// (cell key, point index), sorted by key.
-    entries: Vec<(u64, u32)>,
+    /// Sorted by (key, index).
+    entries: Vec<Entry>,
     /// Cell key to its range in `entries`.
     cells: FxHashMap<u64, (u32, u32)>,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    key: u64,
+    index: u32,
+    p: Vec2,
 }
 
 #[inline]
@@ -21,9 +32,11 @@ fn cell_coord(v: f64, inv_cell: f64) -> i32 {
     (v * inv_cell).floor() as i32
 }
 
+/// Orders cells by column, then row, as signed numbers (biased, so -1 sorts before 0).
 #[inline]
 fn key(cx: i32, cy: i32) -> u64 {
-    ((cx as u32 as u64) << 32) | cy as u32 as u64
+    let bias = |c: i32| (c as i64 - i32::MIN as i64) as u64;
+    (bias(cx) << 32) | bias(cy)
 }
 
 impl NeighbourGrid {
@@ -43,19 +56,19 @@ impl NeighbourGrid {
     pub fn rebuild(&mut self, positions: &[Vec2]) {
         let inv = 1.0 / self.cell;
         self.entries.clear();
-        self.entries.extend(
-            positions
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (key(cell_coord(p.x, inv), cell_coord(p.y, inv)), i as u32)),
-        );
-        self.entries.sort_unstable();
+        self.entries
+            .extend(positions.iter().enumerate().map(|(i, &p)| Entry {
+                key: key(cell_coord(p.x, inv), cell_coord(p.y, inv)),
+                index: i as u32,
+                p,
+            }));
+        self.entries.sort_unstable_by_key(|e| (e.key, e.index));
         self.cells.clear();
         let mut start = 0usize;
         while start < self.entries.len() {
-            let k = self.entries[start].0;
+            let k = self.entries[start].key;
             let mut end = start + 1;
-            while end < self.entries.len() && self.entries[end].0 == k {
+            while end < self.entries.len() && self.entries[end].key == k {
                 end += 1;
             }
             self.cells.insert(k, (start as u32, end as u32));
@@ -80,21 +93,36 @@ impl NeighbourGrid {
         let inv = 1.0 / self.cell;
         let cx = cell_coord(p.x, inv);
         let cy = cell_coord(p.y, inv);
+        // Squared distances clearly beyond the radius are refused without a square root;
+        // the rest get the exact test the brute force applies.
+        let far = radius * radius * (1.0 + 1e-9);
+        let mut last_column = None;
         for dx in -1..=1 {
-            for dy in -1..=1 {
-                let k = key(cx.saturating_add(dx), cy.saturating_add(dy));
-                if let Some(&(s, e)) = self.cells.get(&k) {
-                    for &(_, j) in &self.entries[s as usize..e as usize] {
-                        let j = j as usize;
-                        if j != i && gate.admits((positions[j] - p).norm(), radius) {
-                            out.push(j);
-                        }
-                    }
+            let column = cx.saturating_add(dx);
+            if last_column == Some(column) {
+                continue;
+            }
+            last_column = Some(column);
+            let cell = |dy: i32| self.cells.get(&key(column, cy.saturating_add(dy)));
+            let (below, at, above) = (cell(-1), cell(0), cell(1));
+            let Some(&(start, _)) = below.or(at).or(above) else {
+                continue;
+            };
+            let Some(&(_, end)) = above.or(at).or(below) else {
+                continue;
+            };
+            for e in &self.entries[start as usize..end as usize] {
+                let j = e.index as usize;
+                let d = e.p - p;
+                if j == i || d.x * d.x + d.y * d.y > far {
+                    continue;
+                }
+                if gate.admits(d.norm(), radius) {
+                    out.push(j);
                 }
             }
         }
         out.sort_unstable();
-        out.dedup();
     }
 }
 

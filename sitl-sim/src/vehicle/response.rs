@@ -111,8 +111,14 @@ pub struct Demand {
     pub vel: [f64; 2],
 }
 
+/// |v| as a square root of the sum of squares: the libm `hypot`'s guard against overflow is
+/// not needed at flight magnitudes, and it cost a few percent of a 250-vehicle lock-step.
+fn norm(v: [f64; 2]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1]).sqrt()
+}
+
 pub fn limit(v: [f64; 2], max: f64) -> [f64; 2] {
-    let n = v[0].hypot(v[1]);
+    let n = norm(v);
     if n > max && n > 0.0 {
         [v[0] * max / n, v[1] * max / n]
     } else {
@@ -122,7 +128,7 @@ pub fn limit(v: [f64; 2], max: f64) -> [f64; 2] {
 
 /// ArduPilot's square-root controller on a 2D error (AP_Math `sqrt_controller`).
 fn sqrt_controller(err: [f64; 2], p: f64, second_ord_lim: f64, dt: f64) -> [f64; 2] {
-    let e = err[0].hypot(err[1]);
+    let e = norm(err);
     if e <= 0.0 {
         return [0.0; 2];
     }
