@@ -73,7 +73,13 @@ pub fn saturate(v: Vec2, v_max: f64) -> Vec2 {
 #[inline]
 pub fn closest_on_segment(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
     let ab = b - a;
-    let len2 = ab.norm_squared();
+    closest_on_edge(p, a, ab, ab.norm_squared())
+}
+
+/// [`closest_on_segment`] for a segment from `a` along `ab`, whose `len2 = |ab|^2` a caller
+/// searching the same edges again and again has computed once.
+#[inline]
+pub fn closest_on_edge(p: Vec2, a: Vec2, ab: Vec2, len2: f64) -> Vec2 {
     if len2 <= TINY {
         return a;
     }

@@ -1,15 +1,25 @@
 //! Obstacles with true edges, their closest boundary points, and what a UAV can sense.
 
-use crate::geom::{TINY, Vec2, closest_on_segment, direction_or, v2};
+use crate::geom::{TINY, Vec2, closest_on_edge, direction_or, v2};
 
 /// A closed polygon obstacle; the last vertex connects back to the first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Polygon {
     vertices: Vec<Vec2>,
-    /// Counter-clockwise winding decides which side of an edge is outside.
-    ccw: bool,
     bbox_min: Vec2,
     bbox_max: Vec2,
+    /// Each edge as the closest-point search needs it, computed once: the search runs for
+    /// every UAV at every step.
+    segments: Vec<Segment>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+struct Segment {
+    a: Vec2,
+    ab: Vec2,
+    len2: f64,
+    /// Unit outward normal (the winding decides which side is out).
+    outward: Vec2,
 }
 
 /// Why a polygon cannot be built.
@@ -96,11 +106,31 @@ impl Polygon {
             bbox_min = bbox_min.inf(v);
             bbox_max = bbox_max.sup(v);
         }
+        // Counter-clockwise winding decides which side of an edge is outside.
+        let ccw = area2 > 0.0;
+        let n = vertices.len();
+        let segments = (0..n)
+            .map(|k| {
+                let (a, b) = (vertices[k], vertices[(k + 1) % n]);
+                let ab = b - a;
+                let outward = if ccw {
+                    v2(ab.y, -ab.x)
+                } else {
+                    v2(-ab.y, ab.x)
+                };
+                Segment {
+                    a,
+                    ab,
+                    len2: ab.norm_squared(),
+                    outward: direction_or(outward, v2(1.0, 0.0)),
+                }
+            })
+            .collect();
         Ok(Self {
             vertices,
-            ccw: area2 > 0.0,
             bbox_min,
             bbox_max,
+            segments,
         })
     }
 
@@ -138,19 +168,13 @@ impl Polygon {
         let mut best = f64::INFINITY;
         let mut point = self.vertices[0];
         let mut edge_normal = v2(1.0, 0.0);
-        for (a, b) in self.edges() {
-            let c = closest_on_segment(p, a, b);
+        for e in &self.segments {
+            let c = closest_on_edge(p, e.a, e.ab, e.len2);
             let d = (p - c).norm_squared();
             if d < best {
                 best = d;
                 point = c;
-                let e = b - a;
-                let outward = if self.ccw {
-                    v2(e.y, -e.x)
-                } else {
-                    v2(-e.y, e.x)
-                };
-                edge_normal = direction_or(outward, v2(1.0, 0.0));
+                edge_normal = e.outward;
             }
         }
         Boundary::from_closest(p, point, self.contains(p), edge_normal)
