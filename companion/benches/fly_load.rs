@@ -189,28 +189,38 @@ fn load_100(root: &Path, seconds: f64) {
         let _ = std::fs::remove_dir_all(&out);
     }
     let periods = r.summary.steps.clamp(100, 1000) as usize;
-    let floor = send_floor(n, periods);
-    let p99 = |k: usize| percentile(floor[k].clone(), 0.99);
-    let floor_p99: Vec<f64> = (0..n).map(p99).collect();
-    let (median_floor, worst_floor) = (
-        percentile(floor_p99.clone(), 0.5),
-        percentile(floor_p99, 1.0),
-    );
     let (median, worst) = (
         percentile(col("telemetry_to_setpoint_us", "p99"), 0.5),
         percentile(col("telemetry_to_setpoint_us", "p99"), 1.0),
     );
-    println!(
-        "  floor, sending the same {n} frames back to back from {n} sockets at 50 Hz ({periods} periods): p99 median vehicle {median_floor:.0} us, worst {worst_floor:.0} us; latency p99 / floor: median vehicle {:.2}x, worst vehicle {:.2}x",
-        median / median_floor,
-        worst / worst_floor
-    );
+    for (name, live) in [
+        ("nobody waiting on the receivers", false),
+        (
+            "receivers read by another thread's event loop, as the SITL's",
+            true,
+        ),
+    ] {
+        let floor = send_floor(n, periods, live);
+        let floor_p99: Vec<f64> = (0..n).map(|k| percentile(floor[k].clone(), 0.99)).collect();
+        let (median_floor, worst_floor) = (
+            percentile(floor_p99.clone(), 0.5),
+            percentile(floor_p99, 1.0),
+        );
+        println!(
+            "  floor, the same {n} frames back to back from {n} sockets at 50 Hz ({periods} periods; {name}): p99 median vehicle {median_floor:.0} us, worst {worst_floor:.0} us; latency p99 / floor: median vehicle {:.2}x, worst vehicle {:.2}x",
+            median / median_floor,
+            worst / worst_floor
+        );
+    }
 }
 
 /// The floor of the telemetry-to-set-point latency: every 20 ms, one frame from each of `n`
-/// sockets (one per vehicle, as the companion's), back to back; per vehicle, the time from
-/// the start of the period until its frame has left, over `periods` periods (us).
-fn send_floor(n: usize, periods: usize) -> Vec<Vec<f64>> {
+/// sockets (one per vehicle, as before the shared socket), back to back; per vehicle, the time
+/// from the start of the period until its frame has left, over `periods` periods (us). With
+/// `live` the receiving sockets are read as they fill by a tokio runtime on another thread,
+/// as the SITL's are, so each send also pays for waking a waiting reader; otherwise they are
+/// drained between periods, off the clock.
+fn send_floor(n: usize, periods: usize, live: bool) -> Vec<Vec<f64>> {
     let bind = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let from: Vec<_> = (0..n).map(|_| bind()).collect();
     let to: Vec<_> = (0..n).map(|_| bind()).collect();
@@ -218,6 +228,26 @@ fn send_floor(n: usize, periods: usize) -> Vec<Vec<f64>> {
     for s in &to {
         s.set_nonblocking(true).unwrap();
     }
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let readers = live.then(|| {
+        let socks: Vec<_> = to.iter().map(|s| s.try_clone().unwrap()).collect();
+        std::thread::spawn(move || {
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            rt.block_on(async move {
+                for s in socks {
+                    let s = tokio::net::UdpSocket::from_std(s).unwrap();
+                    tokio::spawn(async move {
+                        let mut buf = [0u8; 2048];
+                        while s.recv(&mut buf).await.is_ok() {}
+                    });
+                }
+                let _ = stop_rx.await;
+            })
+        })
+    });
     let frame = [0u8; 63];
     let mut buf = [0u8; 2048];
     let mut out = vec![Vec::with_capacity(periods); n];
@@ -230,10 +260,15 @@ fn send_floor(n: usize, periods: usize) -> Vec<Vec<f64>> {
             s.send_to(&frame, addrs[i]).unwrap();
             out[i].push(t0.elapsed().as_secs_f64() * 1e6);
         }
-        // Drained off the clock, so no receive buffer fills.
-        for s in &to {
-            while s.recv(&mut buf).is_ok() {}
+        if !live {
+            for s in &to {
+                while s.recv(&mut buf).is_ok() {}
+            }
         }
+    }
+    let _ = stop_tx.send(());
+    if let Some(r) = readers {
+        r.join().unwrap();
     }
     out
 }
