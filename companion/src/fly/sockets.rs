@@ -170,25 +170,28 @@ fn grow_buffers(sock: &UdpSocket) {
 
 /// Sends datagrams all from one socket; counts those that left.
 async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
-    let mut done = 0;
+    let (mut done, mut sent) = (0, 0);
     while done < run.len() {
         let chunk = &run[done..run.len().min(done + SEND_BATCH)];
         match sock.try_io(tokio::io::Interest::WRITABLE, || mmsg::send(sock, chunk)) {
-            Ok(n) => done += n.max(1),
+            Ok(n) => {
+                let n = n.clamp(1, chunk.len());
+                done += n;
+                sent += n;
+            }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
                 if sock.writable().await.is_err() {
-                    return done as u64;
+                    break;
                 }
             }
             Err(e) => {
                 // One datagram refused (e.g. no route to its destination): skip it.
                 tracing::debug!(error = %e, to = %chunk[0].to, "send failed");
                 done += 1;
-                continue;
             }
         }
     }
-    done as u64
+    sent as u64
 }
 
 async fn read_loop(
@@ -229,6 +232,21 @@ async fn read_loop(
                 tokio::time::sleep(Duration::from_millis(1)).await;
             }
         }
+    }
+}
+
+/// A datagram longer than a slot was cut: said once as a warning (a flood of them must not
+/// flood the log), then at debug level.
+#[cfg_attr(not(target_os = "linux"), allow(dead_code))]
+fn truncated() {
+    static SAID: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if SAID.swap(true, std::sync::atomic::Ordering::Relaxed) {
+        tracing::debug!(slot = SLOT, "a datagram longer than a slot was cut");
+    } else {
+        tracing::warn!(
+            slot = SLOT,
+            "a datagram longer than a slot was cut (said once)"
+        );
     }
 }
 
@@ -291,7 +309,7 @@ mod mmsg {
         )?;
         for m in r {
             if m.flags.contains(MsgFlags::MSG_TRUNC) {
-                tracing::warn!(slot = super::SLOT, "a datagram longer than a slot was cut");
+                super::truncated();
             }
             let Some(from) = m.address.as_ref().and_then(std_addr) else {
                 continue;
@@ -360,6 +378,13 @@ mod tests {
             seen[d.link] += 1;
         }
         assert!(seen.iter().all(|&c| c == rounds), "{seen:?}");
+        // A datagram longer than a slot arrives cut, on its sender's link, and nothing stalls.
+        peers[7].send_to(&[7u8; SLOT + 1000], ours).unwrap();
+        peers[8].send_to(&[8u8; 3], ours).unwrap();
+        let d = rx.recv().await.unwrap();
+        assert_eq!((d.link, d.bytes.len()), (7, SLOT));
+        let d = rx.recv().await.unwrap();
+        assert_eq!((d.link, d.bytes.len()), (8, 3));
         for r in readers {
             r.abort();
         }
