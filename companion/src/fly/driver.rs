@@ -296,8 +296,27 @@ fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
     core.interrupt(now);
 }
 
+/// Runs `work` as a task of the runtime, not as the future the caller blocks on: a runtime
+/// wakes the future it blocks on through its driver (an eventfd write and an extra epoll
+/// round per wake-up, or a wake-up of another thread), while a task woken by the socket
+/// readers or the SITL's turns on the same thread only joins the run queue. A panic in the
+/// task is the caller's panic.
+pub(crate) async fn as_task<T: Send + 'static>(
+    work: impl Future<Output = Result<T>> + Send + 'static,
+) -> Result<T> {
+    match tokio::spawn(work).await {
+        Ok(r) => r,
+        Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
+        Err(e) => Err(anyhow::anyhow!("the task was cancelled: {e}")),
+    }
+}
+
 /// Flies the scenario; returns when the core has finished.
 pub async fn fly(opts: FlyOptions) -> Result<FlyReport> {
+    as_task(fly_task(opts)).await
+}
+
+async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     #[cfg(feature = "sitl")]
     if opts.in_memory {
         return super::harness::fly_in_memory(&opts);

@@ -36,6 +36,10 @@ pub struct MonitorReport {
 
 /// Listens until the duration or Ctrl-C; writes the run directory.
 pub async fn monitor(opts: MonitorOptions) -> Result<MonitorReport> {
+    crate::fly::driver::as_task(monitor_task(opts)).await
+}
+
+async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("cannot create {}", opts.out.display()))?;
     let clock = Clock::Wall {
