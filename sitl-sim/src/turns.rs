@@ -14,8 +14,9 @@
 //! Datagrams are still real UDP on loopback; only the hand-over goes through memory.
 
 use std::sync::Arc;
+use std::sync::Mutex;
 use std::time::Duration;
-use tokio::sync::{mpsc, watch};
+use tokio::sync::{Notify, mpsc};
 
 /// Wall time after which a side that still misses datagrams the other said it sent goes on
 /// without them (a datagram lost in the kernel; never seen on loopback). It only guards
@@ -49,8 +50,33 @@ struct State {
 /// One side's end of the turn-taking; clone it for the other side.
 #[derive(Clone, Debug)]
 pub struct Turns {
-    tx: Arc<watch::Sender<State>>,
-    rx: watch::Receiver<State>,
+    shared: Arc<Shared>,
+}
+
+/// The state behind a lock held for a few instructions (never across an await), and one
+/// `Notify` per side: a hand-over wakes exactly the side it is for (or leaves it a permit),
+/// which costs a fraction of a `watch` channel's broadcast, twice per control period.
+#[derive(Debug)]
+struct Shared {
+    state: Mutex<State>,
+    sim: Notify,
+    client: Notify,
+}
+
+impl Shared {
+    fn notify(&self, who: Holder) -> &Notify {
+        match who {
+            Holder::Sim => &self.sim,
+            Holder::Client | Holder::Closed => &self.client,
+        }
+    }
+
+    fn state(&self) -> State {
+        *self
+            .state
+            .lock()
+            .expect("the turn state's lock is never held across a panic")
+    }
 }
 
 /// What the client said when it handed the turn to the sim.
@@ -69,20 +95,27 @@ impl Default for Turns {
 impl Turns {
     /// The client holds the first turn: it speaks first, as a companion connecting does.
     pub fn new() -> Self {
-        let (tx, rx) = watch::channel(State {
-            holder: Holder::Client,
-            sent: 0,
-            client_deadline: Duration::ZERO,
-            turns: 0,
-        });
         Self {
-            tx: Arc::new(tx),
-            rx,
+            shared: Arc::new(Shared {
+                state: Mutex::new(State {
+                    holder: Holder::Client,
+                    sent: 0,
+                    client_deadline: Duration::ZERO,
+                    turns: 0,
+                }),
+                sim: Notify::new(),
+                client: Notify::new(),
+            }),
         }
     }
 
     fn hand_over(&self, to: Holder, sent: u64, deadline: Option<Duration>) {
-        self.tx.send_modify(|s| {
+        {
+            let mut s = self
+                .shared
+                .state
+                .lock()
+                .expect("the turn state's lock is never held across a panic");
             if s.holder == Holder::Closed {
                 return;
             }
@@ -92,7 +125,8 @@ impl Turns {
                 s.client_deadline = d;
             }
             s.turns += 1;
-        });
+        }
+        self.shared.notify(to).notify_one();
     }
 
     /// The client ends its turn: it sent `sent` datagrams and next needs the clock at
@@ -122,27 +156,39 @@ impl Turns {
     }
 
     async fn wait_for(&mut self, who: Holder) -> Option<State> {
-        let s = *self
-            .rx
-            .wait_for(|s| s.holder == who || s.holder == Holder::Closed)
-            .await
-            .ok()?;
-        (s.holder == who).then_some(s)
+        loop {
+            // A hand-over between the look and the wait leaves a permit: nothing is missed.
+            let woken = self.shared.notify(who).notified();
+            let s = self.shared.state();
+            if s.holder == Holder::Closed {
+                return None;
+            }
+            if s.holder == who {
+                return Some(s);
+            }
+            woken.await;
+        }
     }
 
     /// Whether the client holds the turn now.
     pub fn is_client_turn(&self) -> bool {
-        self.rx.borrow().holder == Holder::Client
+        self.shared.state().holder == Holder::Client
     }
 
     /// Hand-overs so far (both directions).
     pub fn count(&self) -> u64 {
-        self.rx.borrow().turns
+        self.shared.state().turns
     }
 
     /// Ends the turn-taking: whoever waits is woken with `None`.
     pub fn close(&self) {
-        self.tx.send_modify(|s| s.holder = Holder::Closed);
+        self.shared
+            .state
+            .lock()
+            .expect("the turn state's lock is never held across a panic")
+            .holder = Holder::Closed;
+        self.shared.sim.notify_one();
+        self.shared.client.notify_one();
     }
 }
 
