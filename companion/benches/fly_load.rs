@@ -3,7 +3,9 @@
 //! and the lock-stepped narrow-passage flight of 5 vehicles.
 //!
 //! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the real-time
-//! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part, FLY_LOAD_N one scale).
+//! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part, FLY_LOAD_N one scale,
+//! FLY_LOAD_QUIET=1 the real-time flight with the unread streams off, FLY_LOAD_KEEP=1 keeps its
+//! run directory).
 
 use companion::fly::{FlyOptions, SitlOptions, fly};
 use proto::Scenario;
@@ -172,8 +174,6 @@ fn load_100(root: &Path, seconds: f64) {
         .iter()
         .filter(|v| v["telemetry_rate_hz"].as_f64() < Some(45.0))
     {
-        let k = v["system_id"].as_u64().unwrap() as usize - 1;
-        println!("  sitl side: {:?}", sitl_summary.vehicles[k]);
         println!(
             "  slow telemetry: system {} {} Hz, {} samples, sequence gaps {}, inter-arrival {}",
             v["system_id"],

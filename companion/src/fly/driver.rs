@@ -508,17 +508,17 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
         tokio::select! {
             d = rx.recv() => {
                 let Some(d) = d else { bail!("every socket closed") };
-                core.handle_datagram(d.t, d.link, d.from, &d.bytes);
-                trigger = Some(d.at);
                 // What is already queued, one wake-up for all, until the core has something
                 // to say.
-                for _ in 1..RECEIVE_BATCH {
-                    if core.has_output() {
-                        break;
-                    }
-                    let Ok(d) = rx.try_recv() else { break };
+                let (mut next, mut taken) = (Some(d), 0);
+                while let Some(d) = next.take() {
                     core.handle_datagram(d.t, d.link, d.from, &d.bytes);
                     trigger = Some(d.at);
+                    taken += 1;
+                    // Only what will be handled is taken off the queue.
+                    if taken < RECEIVE_BATCH && !core.has_output() {
+                        next = rx.try_recv().ok();
+                    }
                 }
             }
             _ = &mut sleep => {
