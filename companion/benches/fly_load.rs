@@ -319,17 +319,24 @@ fn socket_floor(vehicles: usize, rounds: usize) -> f64 {
     t0.elapsed().as_secs_f64()
 }
 
-/// The lock-stepped narrow passage, 5 runs each without faults and with 5 % loss and 20 ms
-/// jitter on every link: wall time, sim time over wall time (x real time), and the ratio to
-/// the socket floor of the same number of control periods.
+/// The lock-stepped narrow passage, 5 runs each: without faults and with 5 % loss and 20 ms
+/// jitter on every link, a port per vehicle (the default, as separate autopilots have);
+/// then without faults with every vehicle behind one port (`--sitl-shared-port`, as behind
+/// a router). Wall time, sim time over wall time (x real time), and the ratio to the socket
+/// floor of the same number of control periods.
 fn lockstep_narrow_passage(root: &Path) {
     let sc = Scenario::load(&root.join("configs/narrow-passage.toml")).unwrap();
     let mut medians = Vec::new();
-    for (name, loss, jitter_ms) in [("no faults", 0.0, 0), ("loss 0.05, jitter 20 ms", 0.05, 20)] {
+    for (name, loss, jitter_ms, shared) in [
+        ("no faults", 0.0, 0, false),
+        ("loss 0.05, jitter 20 ms", 0.05, 20, false),
+        ("one shared port, no faults", 0.0, 0, true),
+    ] {
         let (mut walls, mut speed) = (Vec::new(), Vec::new());
         for k in 0..5 {
             let mut o = SitlOptions::new(Flavour::Px4);
             o.lockstep = true;
+            o.shared_port = shared;
             o.faults.loss = loss;
             o.faults.jitter = Duration::from_millis(jitter_ms);
             let (wall, sim, reached) = timed_flight(&sc, o, &format!("lockstep-{k}"));
@@ -348,6 +355,15 @@ fn lockstep_narrow_passage(root: &Path) {
             percentile(walls, 1.0),
             m / floor
         );
+        if shared {
+            // Behind one port the SITL packs the five vehicles' frames into one datagram:
+            // the floor of what this layout moves is nearer one datagram each way.
+            let one = percentile((0..5).map(|_| socket_floor(1, rounds)).collect(), 0.5);
+            println!(
+                "  floor for {rounds} periods of 1 + 1 datagrams {one:.3} s: {:.1}x that floor",
+                m / one
+            );
+        }
     }
     println!(
         "fly_load/lockstep_narrow_passage_5_px4: with faults / without = {:.2}",
