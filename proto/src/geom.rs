@@ -73,17 +73,23 @@ pub fn saturate(v: Vec2, v_max: f64) -> Vec2 {
 #[inline]
 pub fn closest_on_segment(p: Vec2, a: Vec2, b: Vec2) -> Vec2 {
     let ab = b - a;
-    closest_on_edge(p, a, ab, ab.norm_squared())
+    closest_on_edge(p, a, ab, inverse_length2(ab))
 }
 
-/// [`closest_on_segment`] for a segment from `a` along `ab`, whose `len2 = |ab|^2` a caller
-/// searching the same edges again and again has computed once.
+/// `1 / |ab|^2`, or 0 for an edge too short to have a direction (whose closest point is then
+/// always `a`).
 #[inline]
-pub fn closest_on_edge(p: Vec2, a: Vec2, ab: Vec2, len2: f64) -> Vec2 {
-    if len2 <= TINY {
-        return a;
-    }
-    let t = ((p - a).dot(&ab) / len2).clamp(0.0, 1.0);
+pub fn inverse_length2(ab: Vec2) -> f64 {
+    let len2 = ab.norm_squared();
+    if len2 > TINY { 1.0 / len2 } else { 0.0 }
+}
+
+/// [`closest_on_segment`] for a segment from `a` along `ab`, with `inv_len2` from
+/// [`inverse_length2`]: a caller searching the same edges again and again computes it once,
+/// and the search multiplies where it would divide (the division was most of its cost).
+#[inline]
+pub fn closest_on_edge(p: Vec2, a: Vec2, ab: Vec2, inv_len2: f64) -> Vec2 {
+    let t = ((p - a).dot(&ab) * inv_len2).clamp(0.0, 1.0);
     a + ab * t
 }
 

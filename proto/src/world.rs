@@ -1,6 +1,6 @@
 //! Obstacles with true edges, their closest boundary points, and what a UAV can sense.
 
-use crate::geom::{TINY, Vec2, closest_on_edge, direction_or, v2};
+use crate::geom::{TINY, Vec2, closest_on_edge, direction_or, inverse_length2, v2};
 
 /// A closed polygon obstacle; the last vertex connects back to the first.
 #[derive(Clone, Debug, PartialEq)]
@@ -17,7 +17,9 @@ pub struct Polygon {
 struct Segment {
     a: Vec2,
     ab: Vec2,
-    len2: f64,
+    b: Vec2,
+    /// See [`inverse_length2`].
+    inv_len2: f64,
     /// Unit outward normal (the winding decides which side is out).
     outward: Vec2,
 }
@@ -121,7 +123,8 @@ impl Polygon {
                 Segment {
                     a,
                     ab,
-                    len2: ab.norm_squared(),
+                    b,
+                    inv_len2: inverse_length2(ab),
                     outward: direction_or(outward, v2(1.0, 0.0)),
                 }
             })
@@ -138,11 +141,6 @@ impl Polygon {
         &self.vertices
     }
 
-    fn edges(&self) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
-        let n = self.vertices.len();
-        (0..n).map(move |k| (self.vertices[k], self.vertices[(k + 1) % n]))
-    }
-
     /// Even-odd rule; points exactly on an edge may fall either way (their distance is 0).
     pub fn contains(&self, p: Vec2) -> bool {
         if p.x < self.bbox_min.x
@@ -153,10 +151,14 @@ impl Polygon {
             return false;
         }
         let mut inside = false;
-        for (a, b) in self.edges() {
-            if (a.y > p.y) != (b.y > p.y) {
-                let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
-                if p.x < x {
+        for e in &self.segments {
+            let (a, ab) = (e.a, e.ab);
+            if (a.y > p.y) != (e.b.y > p.y) {
+                // p.x < a.x + (p.y - a.y) ab.x / ab.y, multiplied out by ab.y (whose sign
+                // flips the comparison) so that no edge costs a division.
+                let lhs = (p.x - a.x) * ab.y;
+                let rhs = (p.y - a.y) * ab.x;
+                if (ab.y > 0.0 && lhs < rhs) || (ab.y < 0.0 && lhs > rhs) {
                     inside = !inside;
                 }
             }
@@ -169,7 +171,7 @@ impl Polygon {
         let mut point = self.vertices[0];
         let mut edge_normal = v2(1.0, 0.0);
         for e in &self.segments {
-            let c = closest_on_edge(p, e.a, e.ab, e.len2);
+            let c = closest_on_edge(p, e.a, e.ab, e.inv_len2);
             let d = (p - c).norm_squared();
             if d < best {
                 best = d;
@@ -488,5 +490,52 @@ mod tests {
         let mut seen = 0;
         w.for_each_sensed(v2(1.0, 1.0), 0.1, Gate::Strict, |_| seen += 1);
         assert_eq!(seen, 1, "a UAV inside an obstacle always senses it");
+    }
+
+    /// The even-odd test without divisions agrees with its textbook form (a division per
+    /// crossing edge) off the boundary, for both windings and a reflex vertex.
+    #[test]
+    fn even_odd_rule_without_divisions_matches_textbook_form() {
+        let textbook = |v: &[Vec2], p: Vec2| {
+            let mut inside = false;
+            for k in 0..v.len() {
+                let (a, b) = (v[k], v[(k + 1) % v.len()]);
+                if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y)
+                {
+                    inside = !inside;
+                }
+            }
+            inside
+        };
+        let notch = vec![
+            v2(0.0, 0.0),
+            v2(4.0, 0.0),
+            v2(4.0, 4.0),
+            v2(2.0, 1.0),
+            v2(0.0, 4.0),
+        ];
+        let mut shapes: Vec<Vec<Vec2>> = narrow_passage(0.7)
+            .iter()
+            .map(|o| match o {
+                Obstacle::Polygon(p) => p.vertices().to_vec(),
+                Obstacle::Circle { .. } => unreachable!(),
+            })
+            .collect();
+        shapes.push(notch.iter().rev().copied().collect());
+        shapes.push(notch);
+        let mut checked = 0;
+        for v in &shapes {
+            let poly = Polygon::new(v.clone()).unwrap();
+            for ix in -60..=260 {
+                for iy in -20..=90 {
+                    let p = v2(ix as f64 * 0.1 - 1.03, iy as f64 * 0.1 - 1.01);
+                    if poly.closest(p).distance > 1e-9 {
+                        assert_eq!(poly.contains(p), textbook(v, p), "{p:?} in {v:?}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 100_000, "{checked}");
     }
 }
