@@ -99,6 +99,9 @@ fn load_100(root: &Path, seconds: f64) {
                     cfg.origins = origins;
                     cfg.time = TimeMode::RealTime { speedup: 1.0 };
                     cfg.boot_delay = Some(Duration::from_secs(2));
+                    if std::env::var("FLY_LOAD_SHARED").is_ok_and(|v| v == "1") {
+                        cfg.shared_port = Some(0);
+                    }
                     let h = Sim::spawn(cfg).await.unwrap();
                     let ports: Vec<String> = h
                         .ports()
