@@ -144,7 +144,7 @@ impl Fuzzer {
         while f.len() < 10 + usize::from(len) {
             f.push(self.rng.random());
         }
-        let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(id));
+        let crc = proto::wire::crc(&f[1..], MavMessage::extra_crc(id));
         f.extend_from_slice(&crc.to_le_bytes());
         if signed {
             f.extend((0..13).map(|_| self.rng.random::<u8>()));
@@ -158,7 +158,7 @@ impl Fuzzer {
         let h = self.header();
         let mut f = vec![0xFE, len, h.sequence, h.system_id as u8, h.component_id, id];
         f.extend((0..len).map(|_| self.rng.random::<u8>()));
-        let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(u32::from(id)));
+        let crc = proto::wire::crc(&f[1..], MavMessage::extra_crc(u32::from(id)));
         f.extend_from_slice(&crc.to_le_bytes());
         f
     }

@@ -161,8 +161,7 @@ impl Signer {
         raw.as_mut_slice()[..frame.len()].copy_from_slice(frame);
         *raw.incompatibility_flags_mut() |= IFLAG_SIGNED;
         // The flag byte is part of the checksum: recompute it with the flag set.
-        let crc =
-            mavlink::calculate_crc(&raw.as_slice()[1..10 + len], MavMessage::extra_crc(msgid));
+        let crc = crate::wire::crc(&raw.as_slice()[1..10 + len], MavMessage::extra_crc(msgid));
         raw.as_mut_slice()[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
         self.seal(now, &mut raw);
         Some(raw.raw_bytes().to_vec())

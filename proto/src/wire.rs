@@ -1,11 +1,13 @@
 //! MAVLink frames in and out of UDP datagrams.
 //!
 //! The crate's connection types hide parse and CRC errors, so both the companion and the
-//! simulator frame datagrams themselves and use the crate only for the CRC and the payload
-//! codec. Every way a datagram can be wrong is counted in [`WireStats`], never panics.
+//! simulator frame datagrams themselves and use the crate only for the payload codec. The
+//! checksum is [`crc`]'s table-driven CRC-16/MCRF4XX, sixteen bytes per step (the crate's goes
+//! a byte at a time: 5-8 % of a lock-step flight). Every way a datagram can be wrong is counted
+//! in [`WireStats`], never panics.
 
 use mavlink::dialects::ardupilotmega::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 /// Largest MAVLink 2 frame: 10 header bytes, 255 payload, 2 CRC, 13 signature.
 pub const MAX_FRAME: usize = 280;
@@ -13,6 +15,20 @@ pub const MAX_FRAME: usize = 280;
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
 const IFLAG_SIGNED: u8 = 0x01;
+
+/// MAVLink's X.25 checksum.
+static CRC: crc::Crc<u16, crc::Table<16>> =
+    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_MCRF4XX);
+
+/// The MAVLink checksum of `data` (a frame from its length byte to the end of its payload)
+/// seeded with the message's `extra` CRC byte.
+#[inline]
+pub fn crc(data: &[u8], extra: u8) -> u16 {
+    let mut d = CRC.digest();
+    d.update(data);
+    d.update(&[extra]);
+    d.finalize()
+}
 
 /// What went wrong with input, by kind. Counters only ever grow.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
@@ -104,10 +120,8 @@ pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'
                 let msgid =
                     u32::from(frame[7]) | u32::from(frame[8]) << 8 | u32::from(frame[9]) << 16;
                 let payload = &frame[10..10 + len];
-                let crc = u16::from_le_bytes([frame[10 + len], frame[11 + len]]);
-                let calc =
-                    mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(msgid));
-                if crc != calc {
+                let sent = u16::from_le_bytes([frame[10 + len], frame[11 + len]]);
+                if sent != crc(&frame[1..10 + len], MavMessage::extra_crc(msgid)) {
                     if MavMessage::default_message_from_id(msgid).is_none() {
                         stats.unknown_id += 1;
                         tracing::trace!(msgid, "unknown message id");
@@ -149,10 +163,8 @@ pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'
                 }
                 let frame = &buf[i..i + total];
                 let msgid = u32::from(frame[5]);
-                let crc = u16::from_le_bytes([frame[total - 2], frame[total - 1]]);
-                let calc =
-                    mavlink::calculate_crc(&frame[1..total - 2], MavMessage::extra_crc(msgid));
-                if crc == calc {
+                let sent = u16::from_le_bytes([frame[total - 2], frame[total - 1]]);
+                if sent == crc(&frame[1..total - 2], MavMessage::extra_crc(msgid)) {
                     stats.mavlink1 += 1;
                     tracing::debug!(msgid, "MAVLink 1 frame dropped");
                     i += total;
@@ -169,11 +181,32 @@ pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'
     }
 }
 
-/// Appends one MAVLink 2 frame carrying `msg` to `out`.
+/// Appends one unsigned MAVLink 2 frame carrying `msg` to `out`: the same bytes as the
+/// crate's `MAVLinkV2MessageRaw::serialize_message` (a test checks every message id), with
+/// [`crc`] for the checksum. System ids are 8-bit here.
 pub fn serialize(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
-    let mut raw = MAVLinkV2MessageRaw::new();
-    raw.serialize_message(header, msg);
-    out.extend_from_slice(raw.raw_bytes());
+    debug_assert!(header.system_id <= u32::from(u8::MAX));
+    let start = out.len();
+    let id = msg.message_id().to_le_bytes();
+    out.extend_from_slice(&[
+        STX_V2,
+        0,
+        0,
+        0,
+        header.sequence,
+        header.system_id as u8,
+        header.component_id,
+        id[0],
+        id[1],
+        id[2],
+    ]);
+    out.resize(start + 10 + 255, 0);
+    // For MAVLink 2 the codec drops the payload's trailing zeros.
+    let len = msg.ser(MavlinkVersion::V2, &mut out[start + 10..]);
+    out.truncate(start + 10 + len);
+    out[start + 1] = len as u8;
+    let sum = crc(&out[start + 1..], MavMessage::extra_crc(msg.message_id()));
+    out.extend_from_slice(&sum.to_le_bytes());
 }
 
 /// One MAVLink 2 frame as its own buffer.
@@ -324,6 +357,51 @@ mod tests {
                 b[0] = STX_V2;
             }
             parse_datagram(&b, &mut st, |_, _| {});
+        }
+    }
+
+    /// Our framing and checksum give the crate's bytes: every message id of the dialect, each
+    /// with its default payload and with payloads decoded from random bytes (trailing zeros,
+    /// full lengths, every sequence and id byte), and the checksum of random data.
+    #[test]
+    fn framing_and_checksum_match_the_crate() {
+        use mavlink::MAVLinkV2MessageRaw;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let theirs = |h: MavHeader, m: &MavMessage| {
+            let mut raw = MAVLinkV2MessageRaw::new();
+            raw.serialize_message(h, m);
+            raw.raw_bytes().to_vec()
+        };
+        let mut ids = 0;
+        for id in 0..=u32::from(u16::MAX) {
+            let Some(m) = MavMessage::default_message_from_id(id) else {
+                continue;
+            };
+            ids += 1;
+            let mut msgs = vec![m];
+            for _ in 0..8 {
+                let n = rng.random_range(1..=255);
+                let payload: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+                if let Ok(m) = MavMessage::parse(MavlinkVersion::V2, id, &payload) {
+                    msgs.push(m);
+                }
+            }
+            for m in &msgs {
+                let h = MavHeader {
+                    system_id: rng.random_range(0..=255),
+                    component_id: rng.random(),
+                    sequence: rng.random(),
+                };
+                assert_eq!(frame(h, m), theirs(h, m), "message id {id}");
+            }
+        }
+        assert!(ids > 200, "{ids} message ids");
+        for _ in 0..500 {
+            let n = rng.random_range(0..300);
+            let data: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+            let extra = rng.random();
+            assert_eq!(crc(&data, extra), mavlink::calculate_crc(&data, extra));
         }
     }
 }

@@ -388,7 +388,7 @@ impl Fleet {
             f.extend_from_slice(&id[..3]);
             f.extend_from_slice(&command.to_le_bytes());
             f.push(MavResult::MAV_RESULT_UNSUPPORTED as u8);
-            let crc = mavlink::calculate_crc(&f[1..], MavMessage::extra_crc(COMMAND_ACK_ID));
+            let crc = proto::wire::crc(&f[1..], MavMessage::extra_crc(COMMAND_ACK_ID));
             f.extend_from_slice(&crc.to_le_bytes());
             if let Some(s) = &mut m.signing {
                 let stamp = s.epoch.after(now);

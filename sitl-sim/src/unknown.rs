@@ -27,7 +27,7 @@ pub fn unknown_commands(buf: &[u8]) -> Vec<(u8, u8, u16, std::ops::Range<usize>)
         let msgid = u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16;
         let crc = u16::from_le_bytes([f[10 + len], f[11 + len]]);
         if msgid != COMMAND_LONG_ID
-            || crc != mavlink::calculate_crc(&f[1..10 + len], MavMessage::extra_crc(msgid))
+            || crc != proto::wire::crc(&f[1..10 + len], MavMessage::extra_crc(msgid))
         {
             i += 1;
             continue;

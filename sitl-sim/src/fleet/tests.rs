@@ -41,7 +41,7 @@ fn unknown_command_ids_are_answered_unsupported() {
     let len = frame[1] as usize;
     frame[10 + 28] = 0xEF;
     frame[10 + 29] = 0xBE;
-    let crc = mavlink::calculate_crc(&frame[1..10 + len], MavMessage::extra_crc(76));
+    let crc = proto::wire::crc(&frame[1..10 + len], MavMessage::extra_crc(76));
     frame[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
     f.on_datagram(Route::Vehicle(0), &frame, |_| {});
     f.advance(Duration::from_millis(1));
@@ -54,7 +54,7 @@ fn unknown_command_ids_are_answered_unsupported() {
     assert_eq!(acks.len(), 1);
     assert_eq!(&acks[0][10..13], &[0xEF, 0xBE, 3]);
     // A well-formed frame the receiver checks like any other.
-    let crc = mavlink::calculate_crc(&acks[0][1..13], MavMessage::extra_crc(77));
+    let crc = proto::wire::crc(&acks[0][1..13], MavMessage::extra_crc(77));
     assert_eq!(&acks[0][13..15], &crc.to_le_bytes());
     assert_eq!(f.summary().vehicles[0].vehicle.commands_rejected, 1);
 }
