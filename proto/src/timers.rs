@@ -6,21 +6,24 @@
 //! current one is skipped), so setting, clearing and expiring are O(log n) for any number of
 //! vehicles.
 
+use rustc_hash::FxHashMap;
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
 use std::hash::Hash;
 use std::time::Duration;
 
 #[derive(Clone, Debug)]
 pub struct Timers<K: Copy + Eq + Hash + Ord> {
-    current: HashMap<K, Duration>,
+    /// FxHash: a flight core arms a timer on almost every frame it takes in, and SipHash's
+    /// resistance to crafted keys buys nothing for keys the core makes itself.
+    current: FxHashMap<K, Duration>,
     heap: BinaryHeap<Reverse<(Duration, K)>>,
 }
 
 impl<K: Copy + Eq + Hash + Ord> Default for Timers<K> {
     fn default() -> Self {
         Self {
-            current: HashMap::new(),
+            current: FxHashMap::default(),
             heap: BinaryHeap::new(),
         }
     }
