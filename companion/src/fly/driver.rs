@@ -380,11 +380,6 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     )
     .with_context(|| format!("{}: field `vehicles`", sc.source.display()))?;
 
-    let sockets = Sockets::bind(core.endpoints()).await?;
-    let map = port_map(&specs, |i| sockets.local_addr(core.link_of(i)));
-    eprint!("{map}");
-
-    let (mut rx, readers) = sockets.spawn_readers(&clock);
     let real_time = {
         #[cfg(feature = "sitl")]
         let r = opts.sitl.as_ref().is_none_or(|s| !s.lockstep);
@@ -392,6 +387,13 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
         let r = true;
         r
     };
+    // Kernel arrival stamps where latency means something: on the wall clock. In lock-step a
+    // datagram waits in its socket for the other side's turn to end, by design.
+    let sockets = Sockets::bind(core.endpoints(), real_time).await?;
+    let map = port_map(&specs, |i| sockets.local_addr(core.link_of(i)));
+    eprint!("{map}");
+
+    let (mut rx, readers) = sockets.spawn_readers(&clock);
     let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), real_time)?;
     let mut progress = opts.soak.is_some().then(ProgressLine::new);
 

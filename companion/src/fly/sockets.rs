@@ -77,8 +77,9 @@ async fn bind(ep: Endpoint, addr: SocketAddr) -> Result<UdpSocket> {
 }
 
 impl Sockets {
-    /// Opens the sockets for `endpoints` (one per link, in link order).
-    pub async fn bind(endpoints: &[Endpoint]) -> Result<Self> {
+    /// Opens the sockets for `endpoints` (one per link, in link order); with `stamp`, the
+    /// kernel stamps each datagram's arrival ([`stamp_arrivals`]).
+    pub async fn bind(endpoints: &[Endpoint], stamp: bool) -> Result<Self> {
         let mut s = Self {
             socks: Vec::new(),
             demux: Vec::new(),
@@ -92,6 +93,9 @@ impl Sockets {
                 (Endpoint::UdpOut(_), Some(&k)) => k,
                 _ => {
                     let sock = bind(ep, addr).await?;
+                    if stamp {
+                        stamp_arrivals(&sock);
+                    }
                     if let Endpoint::UdpOut(_) = ep {
                         shared.insert(addr, s.socks.len());
                         grow_buffers(&sock);
@@ -168,6 +172,39 @@ fn grow_buffers(sock: &UdpSocket) {
     }
 }
 
+/// Asks the kernel to stamp each datagram's arrival (`SO_TIMESTAMPNS`): a latency then
+/// starts when the datagram reached the host, time queued in the socket included, not when
+/// the reader got to it.
+fn stamp_arrivals(sock: &UdpSocket) {
+    #[cfg(target_os = "linux")]
+    if let Err(e) =
+        nix::sys::socket::setsockopt(sock, nix::sys::socket::sockopt::ReceiveTimestampns, &true)
+    {
+        tracing::debug!(error = %e, "no kernel receive timestamps");
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = sock;
+}
+
+/// A kernel arrival stamp older than this is not believed (the wall clock was stepped), and
+/// the datagram counts as arriving when it was read.
+const MAX_STAMP_AGE: Duration = Duration::from_secs(1);
+
+/// The instant a datagram arrived, from its kernel stamp (wall-clock time, `arrived`) and
+/// the instant and wall-clock time of its reading.
+fn arrival(
+    read_at: Instant,
+    read_wall: std::time::SystemTime,
+    arrived: Option<Duration>,
+) -> Instant {
+    let age = arrived.and_then(|a| {
+        let now = read_wall.duration_since(std::time::UNIX_EPOCH).ok()?;
+        now.checked_sub(a).filter(|age| *age <= MAX_STAMP_AGE)
+    });
+    age.and_then(|age| read_at.checked_sub(age))
+        .unwrap_or(read_at)
+}
+
 /// Sends datagrams all from one socket; counts those that left.
 async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
     let (mut done, mut sent) = (0, 0);
@@ -201,7 +238,7 @@ async fn read_loop(
     tx: mpsc::Sender<Datagram>,
 ) {
     let mut slots = vec![vec![0u8; SLOT]; RECV_BATCH];
-    let mut got: Vec<(usize, SocketAddr)> = Vec::with_capacity(RECV_BATCH);
+    let mut got: Vec<Received> = Vec::with_capacity(RECV_BATCH);
     loop {
         if let Err(e) = sock.readable().await {
             tracing::debug!(error = %e, "socket not readable");
@@ -211,13 +248,14 @@ async fn read_loop(
             mmsg::recv(&sock, &mut slots, &mut got)
         }) {
             Ok(()) => {
-                let (at, t) = (Instant::now(), clock.now());
-                for (k, &(len, from)) in got.iter().enumerate() {
+                let (read_at, read_wall, t) =
+                    (Instant::now(), std::time::SystemTime::now(), clock.now());
+                for (k, r) in got.iter().enumerate() {
                     let d = Datagram {
-                        link: demux.link(from),
-                        from,
-                        bytes: slots[k][..len.min(SLOT)].to_vec(),
-                        at,
+                        link: demux.link(r.from),
+                        from: r.from,
+                        bytes: slots[k][..r.len.min(SLOT)].to_vec(),
+                        at: arrival(read_at, read_wall, r.arrived),
                         t,
                     };
                     if tx.send(d).await.is_err() {
@@ -233,6 +271,15 @@ async fn read_loop(
             }
         }
     }
+}
+
+/// One datagram taken in: its length, its source and, where the kernel stamps arrivals, when
+/// it arrived (wall-clock time since the Unix epoch).
+#[derive(Clone, Copy, Debug)]
+struct Received {
+    len: usize,
+    from: SocketAddr,
+    arrived: Option<Duration>,
 }
 
 /// A datagram longer than a slot was cut: said once as a warning (a flood of them must not
@@ -254,10 +301,13 @@ fn truncated() {
 #[cfg(target_os = "linux")]
 mod mmsg {
     use super::Outgoing;
-    use nix::sys::socket::{MsgFlags, MultiHeaders, SockaddrStorage, recvmmsg, sendmmsg};
+    use nix::sys::socket::{
+        ControlMessageOwned, MsgFlags, MultiHeaders, SockaddrStorage, recvmmsg, sendmmsg,
+    };
     use std::io::{IoSlice, IoSliceMut};
     use std::net::SocketAddr;
     use std::os::fd::AsRawFd;
+    use std::time::Duration;
 
     fn storage(a: SocketAddr) -> SockaddrStorage {
         match a {
@@ -290,16 +340,19 @@ mod mmsg {
         Ok(r.count())
     }
 
-    /// Receives what is queued, up to a datagram per slot, into `got` as (length, source).
+    /// Receives what is queued, up to a datagram per slot, into `got`.
     pub fn recv(
         sock: &impl AsRawFd,
         slots: &mut [Vec<u8>],
-        got: &mut Vec<(usize, SocketAddr)>,
+        got: &mut Vec<super::Received>,
     ) -> std::io::Result<()> {
         got.clear();
         let mut iovs: Vec<[IoSliceMut<'_>; 1]> =
             slots.iter_mut().map(|s| [IoSliceMut::new(s)]).collect();
-        let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(iovs.len(), None);
+        let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(
+            iovs.len(),
+            Some(nix::cmsg_space!(nix::sys::time::TimeSpec)),
+        );
         let r = recvmmsg(
             sock.as_raw_fd(),
             &mut headers,
@@ -311,10 +364,27 @@ mod mmsg {
             if m.flags.contains(MsgFlags::MSG_TRUNC) {
                 super::truncated();
             }
-            let Some(from) = m.address.as_ref().and_then(std_addr) else {
-                continue;
-            };
-            got.push((m.bytes, from));
+            let arrived = m.cmsgs().ok().and_then(|mut c| {
+                c.find_map(|c| match c {
+                    ControlMessageOwned::ScmTimestampns(ts) => Some(Duration::new(
+                        ts.tv_sec().try_into().ok()?,
+                        ts.tv_nsec() as u32,
+                    )),
+                    _ => None,
+                })
+            });
+            // A slot whose source cannot be read still took its datagram: keep the slots and
+            // the datagrams in step.
+            let from = m
+                .address
+                .as_ref()
+                .and_then(std_addr)
+                .unwrap_or(SocketAddr::from(([0, 0, 0, 0], 0)));
+            got.push(super::Received {
+                len: m.bytes,
+                from,
+                arrived,
+            });
         }
         Ok(())
     }
@@ -324,7 +394,6 @@ mod mmsg {
 #[cfg(not(target_os = "linux"))]
 mod mmsg {
     use super::Outgoing;
-    use std::net::SocketAddr;
 
     pub fn send(sock: &tokio::net::UdpSocket, chunk: &[Outgoing]) -> std::io::Result<usize> {
         sock.try_send_to(&chunk[0].bytes, chunk[0].to).map(|_| 1)
@@ -333,11 +402,15 @@ mod mmsg {
     pub fn recv(
         sock: &tokio::net::UdpSocket,
         slots: &mut [Vec<u8>],
-        got: &mut Vec<(usize, SocketAddr)>,
+        got: &mut Vec<super::Received>,
     ) -> std::io::Result<()> {
         got.clear();
         let (len, from) = sock.try_recv_from(&mut slots[0])?;
-        got.push((len, from));
+        got.push(super::Received {
+            len,
+            from,
+            arrived: None,
+        });
         Ok(())
     }
 }
@@ -358,7 +431,7 @@ mod tests {
             .iter()
             .map(|p| Endpoint::UdpOut(p.local_addr().unwrap()))
             .collect();
-        let sockets = Sockets::bind(&endpoints).await.unwrap();
+        let sockets = Sockets::bind(&endpoints, true).await.unwrap();
         assert_eq!(sockets.socks.len(), 1);
         let clock = Clock::Wall {
             start: Instant::now(),
@@ -400,6 +473,54 @@ mod tests {
         for (i, p) in peers.iter().enumerate() {
             let (len, from) = p.recv_from(&mut buf).unwrap();
             assert_eq!((len, buf[0] as usize, from), (40, i, ours));
+        }
+    }
+
+    /// A datagram's latency starts at its arrival, as the kernel stamped it, not when the
+    /// reader took it in: one that waited in the socket before any reader ran carries an
+    /// instant from before the readers started. Without stamps it carries its reading.
+    ///
+    /// The kernel turns stamping on for the whole system with deferred work the first time a
+    /// socket asks, and stamps at reading until then; so the stamped case may take a few
+    /// attempts on a machine where no socket asked before.
+    #[cfg(target_os = "linux")]
+    #[tokio::test]
+    async fn a_datagram_carries_its_kernel_arrival_time() {
+        /// (when the datagram says it arrived, an instant after it was sent and before the
+        /// readers started)
+        async fn one(stamp: bool) -> (Instant, Instant) {
+            let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            let sockets = Sockets::bind(&[Endpoint::UdpOut(peer.local_addr().unwrap())], stamp)
+                .await
+                .unwrap();
+            let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
+            peer.send_to(&[1, 2, 3], ours).unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            let before_readers = Instant::now();
+            let clock = Clock::Wall {
+                start: Instant::now(),
+            };
+            let (mut rx, readers) = sockets.spawn_readers(&clock);
+            let d = rx.recv().await.unwrap();
+            assert_eq!(d.bytes, [1, 2, 3]);
+            for r in readers {
+                r.abort();
+            }
+            (d.at, before_readers)
+        }
+        let (at, before) = one(false).await;
+        assert!(at >= before, "unstamped, yet {at:?} before {before:?}");
+        let mut attempts = 0;
+        loop {
+            attempts += 1;
+            let (at, before) = one(true).await;
+            if at < before {
+                break;
+            }
+            assert!(
+                attempts < 100,
+                "never stamped at arrival: {at:?} after {before:?}"
+            );
         }
     }
 }

@@ -53,7 +53,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         opts.heartbeat,
         Some(epoch),
     );
-    let sockets = Sockets::bind(&opts.endpoints).await?;
+    let sockets = Sockets::bind(&opts.endpoints, false).await?;
     for (link, ep) in opts.endpoints.iter().enumerate() {
         eprintln!("listening: {ep} (local {})", sockets.local_addr(link));
     }
