@@ -163,9 +163,10 @@ pub(crate) struct Datagram {
     pub link: usize,
     pub from: SocketAddr,
     pub bytes: Vec<u8>,
-    /// Wall instant of receipt, for latency.
+    /// Wall instant of arrival, for latency: the kernel's stamp where the sockets ask for
+    /// one (`fly::sockets`), else when the reader took it in.
     pub at: Instant,
-    /// Flight-clock time of receipt.
+    /// Flight-clock time when the reader took it in (what the core sees).
     pub t: Duration,
 }
 
