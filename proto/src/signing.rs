@@ -142,10 +142,7 @@ impl Signer {
     /// A signed frame carrying `msg`, stamped `now` or just after the last one sent,
     /// whichever is later (timestamps of a stream never repeat).
     pub fn frame(&mut self, now: Stamp, header: MavHeader, msg: &MavMessage) -> Vec<u8> {
-        let mut raw = MAVLinkV2MessageRaw::new();
-        raw.serialize_message_for_signing(header, msg);
-        self.seal(now, &mut raw);
-        raw.raw_bytes().to_vec()
+        self.sign_unsigned(now, &crate::wire::frame(header, msg), msg.message_id())
     }
 
     /// Signs an unsigned MAVLink 2 frame built by hand (its CRC is recomputed over the
@@ -157,6 +154,12 @@ impl Signer {
         }
         let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
         MavMessage::default_message_from_id(msgid)?;
+        Some(self.sign_unsigned(now, frame, msgid))
+    }
+
+    /// Signs a whole unsigned MAVLink 2 frame of message `msgid`.
+    fn sign_unsigned(&mut self, now: Stamp, frame: &[u8], msgid: u32) -> Vec<u8> {
+        let len = frame.len() - 12;
         let mut raw = MAVLinkV2MessageRaw::new();
         raw.as_mut_slice()[..frame.len()].copy_from_slice(frame);
         *raw.incompatibility_flags_mut() |= IFLAG_SIGNED;
@@ -164,7 +167,7 @@ impl Signer {
         let crc = crate::wire::crc(&raw.as_slice()[1..10 + len], MavMessage::extra_crc(msgid));
         raw.as_mut_slice()[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
         self.seal(now, &mut raw);
-        Some(raw.raw_bytes().to_vec())
+        raw.raw_bytes().to_vec()
     }
 
     fn seal(&mut self, now: Stamp, raw: &mut MAVLinkV2MessageRaw) {

@@ -187,7 +187,8 @@ pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'
 pub fn serialize(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
     debug_assert!(header.system_id <= u32::from(u8::MAX));
     let start = out.len();
-    let id = msg.message_id().to_le_bytes();
+    let msgid = msg.message_id();
+    let id = msgid.to_le_bytes();
     out.extend_from_slice(&[
         STX_V2,
         0,
@@ -205,7 +206,7 @@ pub fn serialize(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
     let len = msg.ser(MavlinkVersion::V2, &mut out[start + 10..]);
     out.truncate(start + 10 + len);
     out[start + 1] = len as u8;
-    let sum = crc(&out[start + 1..], MavMessage::extra_crc(msg.message_id()));
+    let sum = crc(&out[start + 1..], MavMessage::extra_crc(msgid));
     out.extend_from_slice(&sum.to_le_bytes());
 }
 

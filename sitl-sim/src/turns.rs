@@ -71,11 +71,14 @@ impl Shared {
         }
     }
 
-    fn state(&self) -> State {
-        *self
-            .state
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        self.state
             .lock()
             .expect("the turn state's lock is never held across a panic")
+    }
+
+    fn state(&self) -> State {
+        *self.lock()
     }
 }
 
@@ -111,11 +114,7 @@ impl Turns {
 
     fn hand_over(&self, to: Holder, sent: u64, deadline: Option<Duration>) {
         {
-            let mut s = self
-                .shared
-                .state
-                .lock()
-                .expect("the turn state's lock is never held across a panic");
+            let mut s = self.shared.lock();
             if s.holder == Holder::Closed {
                 return;
             }
@@ -182,11 +181,7 @@ impl Turns {
 
     /// Ends the turn-taking: whoever waits is woken with `None`.
     pub fn close(&self) {
-        self.shared
-            .state
-            .lock()
-            .expect("the turn state's lock is never held across a panic")
-            .holder = Holder::Closed;
+        self.shared.lock().holder = Holder::Closed;
         self.shared.sim.notify_one();
         self.shared.client.notify_one();
     }

@@ -52,6 +52,8 @@ pub(crate) struct Sockets {
     socks: Vec<Arc<UdpSocket>>,
     demux: Vec<Arc<Demux>>,
     of_link: Vec<usize>,
+    /// The kernel stamps arrivals ([`stamp_arrivals`]), so readers take in the stamps.
+    stamp: bool,
 }
 
 /// The local address a link's socket binds: `udpin` where it says; `udpout` an ephemeral
@@ -84,6 +86,7 @@ impl Sockets {
             socks: Vec::new(),
             demux: Vec::new(),
             of_link: Vec::with_capacity(endpoints.len()),
+            stamp,
         };
         let mut shared: FxHashMap<SocketAddr, usize> = FxHashMap::default();
         let mut demux: Vec<Demux> = Vec::new();
@@ -135,7 +138,10 @@ impl Sockets {
             .socks
             .iter()
             .zip(&self.demux)
-            .map(|(s, d)| tokio::spawn(read_loop(s.clone(), d.clone(), clock.clone(), tx.clone())))
+            .map(|(s, d)| {
+                let reader = read_loop(s.clone(), d.clone(), self.stamp, clock.clone(), tx.clone());
+                tokio::spawn(reader)
+            })
             .collect();
         (rx, readers)
     }
@@ -190,18 +196,14 @@ fn stamp_arrivals(sock: &UdpSocket) {
 /// the datagram counts as arriving when it was read.
 const MAX_STAMP_AGE: Duration = Duration::from_secs(1);
 
-/// The instant a datagram arrived, from its kernel stamp (wall-clock time, `arrived`) and
-/// the instant and wall-clock time of its reading.
-fn arrival(
-    read_at: Instant,
-    read_wall: std::time::SystemTime,
-    arrived: Option<Duration>,
-) -> Instant {
-    let age = arrived.and_then(|a| {
-        let now = read_wall.duration_since(std::time::UNIX_EPOCH).ok()?;
-        now.checked_sub(a).filter(|age| *age <= MAX_STAMP_AGE)
-    });
-    age.and_then(|age| read_at.checked_sub(age))
+/// The instant a datagram arrived, from its kernel stamp (`arrived`, wall-clock time since
+/// the Unix epoch) and the instant and wall-clock time of its reading.
+fn arrival(read_at: Instant, read_wall: Option<Duration>, arrived: Option<Duration>) -> Instant {
+    arrived
+        .zip(read_wall)
+        .and_then(|(a, now)| now.checked_sub(a))
+        .filter(|age| *age <= MAX_STAMP_AGE)
+        .and_then(|age| read_at.checked_sub(age))
         .unwrap_or(read_at)
 }
 
@@ -234,6 +236,7 @@ async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
 async fn read_loop(
     sock: Arc<UdpSocket>,
     demux: Arc<Demux>,
+    stamp: bool,
     clock: Clock,
     tx: mpsc::Sender<Datagram>,
 ) {
@@ -245,11 +248,13 @@ async fn read_loop(
             return;
         }
         match sock.try_io(tokio::io::Interest::READABLE, || {
-            mmsg::recv(&sock, &mut slots, &mut got)
+            mmsg::recv(&sock, &mut slots, &mut got, stamp)
         }) {
             Ok(()) => {
-                let (read_at, read_wall, t) =
-                    (Instant::now(), std::time::SystemTime::now(), clock.now());
+                let (read_at, t) = (Instant::now(), clock.now());
+                let read_wall = stamp
+                    .then(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
+                    .and_then(Result::ok);
                 for (k, r) in got.iter().enumerate() {
                     let d = Datagram {
                         link: demux.link(r.from),
@@ -340,18 +345,20 @@ mod mmsg {
         Ok(r.count())
     }
 
-    /// Receives what is queued, up to a datagram per slot, into `got`.
+    /// Receives what is queued, up to a datagram per slot, into `got`; with `stamps`, room
+    /// for each datagram's arrival stamp.
     pub fn recv(
         sock: &impl AsRawFd,
         slots: &mut [Vec<u8>],
         got: &mut Vec<super::Received>,
+        stamps: bool,
     ) -> std::io::Result<()> {
         got.clear();
         let mut iovs: Vec<[IoSliceMut<'_>; 1]> =
             slots.iter_mut().map(|s| [IoSliceMut::new(s)]).collect();
         let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(
             iovs.len(),
-            Some(nix::cmsg_space!(nix::sys::time::TimeSpec)),
+            stamps.then(|| nix::cmsg_space!(nix::sys::time::TimeSpec)),
         );
         let r = recvmmsg(
             sock.as_raw_fd(),
@@ -403,6 +410,7 @@ mod mmsg {
         sock: &tokio::net::UdpSocket,
         slots: &mut [Vec<u8>],
         got: &mut Vec<super::Received>,
+        _stamps: bool,
     ) -> std::io::Result<()> {
         got.clear();
         let (len, from) = sock.try_recv_from(&mut slots[0])?;
