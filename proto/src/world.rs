@@ -182,11 +182,12 @@ impl Polygon {
         Boundary::from_closest(p, point, self.contains(p), edge_normal)
     }
 
-    /// Distance from `p` to the bounding box: a cheap lower bound of the distance to the polygon.
-    fn bbox_distance(&self, p: Vec2) -> f64 {
+    /// Squared distance from `p` to the bounding box: a cheap lower bound of the squared
+    /// distance to the polygon.
+    fn bbox_distance2(&self, p: Vec2) -> f64 {
         let dx = (self.bbox_min.x - p.x).max(0.0).max(p.x - self.bbox_max.x);
         let dy = (self.bbox_min.y - p.y).max(0.0).max(p.y - self.bbox_max.y);
-        (dx * dx + dy * dy).sqrt()
+        dx * dx + dy * dy
     }
 }
 
@@ -256,11 +257,15 @@ impl Obstacle {
         }
     }
 
-    /// A lower bound of the distance from `p` to the obstacle, cheap enough to cull far obstacles.
-    fn distance_lower_bound(&self, p: Vec2) -> f64 {
+    /// Whether every point of the obstacle is certainly farther than `range` from `p`: a
+    /// cheap test that culls far obstacles. A polygon compares squared distances to its
+    /// bounding box, with a margin far above the rounding of the exact search, so that the
+    /// test needs no square root (roots and divisions share one unit, which the behaviour
+    /// stack keeps busy).
+    fn surely_beyond(&self, p: Vec2, range: f64) -> bool {
         match self {
-            Obstacle::Polygon(poly) => poly.bbox_distance(p),
-            Obstacle::Circle { center, radius } => ((p - center).norm() - radius).max(0.0),
+            Obstacle::Polygon(poly) => poly.bbox_distance2(p) > range * range * (1.0 + 1e-9),
+            Obstacle::Circle { center, radius } => (p - center).norm() - radius > range,
         }
     }
 }
@@ -303,7 +308,7 @@ impl World {
     /// A UAV inside an obstacle always senses it.
     pub fn for_each_sensed(&self, p: Vec2, r_s: f64, gate: Gate, mut f: impl FnMut(&Boundary)) {
         for o in &self.obstacles {
-            if !gate.admits(o.distance_lower_bound(p), r_s) {
+            if o.surely_beyond(p, r_s) {
                 continue;
             }
             let b = o.closest(p);
@@ -490,6 +495,46 @@ mod tests {
         let mut seen = 0;
         w.for_each_sensed(v2(1.0, 1.0), 0.1, Gate::Strict, |_| seen += 1);
         assert_eq!(seen, 1, "a UAV inside an obstacle always senses it");
+    }
+
+    /// Culling by the bounding box's squared distance drops only obstacles the exact gate
+    /// would drop: points on rings just inside and outside r_s of a polygon and a circle.
+    #[test]
+    fn culling_keeps_every_obstacle_the_gate_admits() {
+        let w = World::new(vec![
+            square(),
+            Obstacle::Circle {
+                center: v2(6.0, 1.0),
+                radius: 0.5,
+            },
+        ]);
+        let r_s = 2.0;
+        let mut near_edge = 0;
+        for k in 0..20_000 {
+            let a = k as f64 * 0.618_033_988_749_895 * std::f64::consts::TAU;
+            let c = if k % 2 == 0 {
+                v2(1.0, 1.0)
+            } else {
+                v2(6.0, 1.0)
+            };
+            // Radii that put the point within a few ulp to a few micrometres of r_s.
+            let r = 1.0 + r_s + ((k % 7) as f64 - 3.0) * 1e-6 * (k % 3) as f64;
+            let p = c + v2(a.cos(), a.sin()) * r;
+            for gate in [Gate::Strict, Gate::Inclusive] {
+                let mut seen = Vec::new();
+                w.for_each_sensed(p, r_s, gate, |b| seen.push(b.point));
+                let exact: Vec<Vec2> = w
+                    .obstacles
+                    .iter()
+                    .map(|o| o.closest(p))
+                    .filter(|b| b.inside || gate.admits(b.distance, r_s))
+                    .map(|b| b.point)
+                    .collect();
+                near_edge += usize::from(!exact.is_empty());
+                assert_eq!(seen, exact, "{p:?} {gate:?}");
+            }
+        }
+        assert!(near_edge > 1000, "the rings must straddle r_s: {near_edge}");
     }
 
     /// The even-odd test without divisions agrees with its textbook form (a division per
