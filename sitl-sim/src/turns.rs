@@ -13,10 +13,13 @@
 //!
 //! Datagrams are still real UDP on loopback; only the hand-over goes through memory.
 
+use std::io;
 use std::sync::Arc;
 use std::sync::Mutex;
+use std::task::Poll;
 use std::time::Duration;
-use tokio::sync::{Notify, mpsc};
+use tokio::net::UdpSocket;
+use tokio::sync::Notify;
 
 /// Wall time after which a side that still misses datagrams the other said it sent goes on
 /// without them (a datagram lost in the kernel; never seen on loopback). It only guards
@@ -187,37 +190,68 @@ impl Turns {
     }
 }
 
-/// Every one of the `n` datagrams the other side sent in its turn, in a fixed order: sorted
-/// by `socket` (stable, so each socket's datagrams stay in arrival order), whatever order
-/// the socket readers delivered them in. `Err` with what did arrive when some are still
-/// missing after [`MISSING_DATAGRAM_TIMEOUT`] (`None` when the channel closed).
-pub async fn receive_batch<T>(
-    rx: &mut mpsc::Receiver<T>,
+/// Every one of the `n` datagrams the other side sent in its turn, in a fixed order, read
+/// straight from the sockets on this side's own task: no reader task, no hop through a
+/// channel and no wake-up per socket.
+///
+/// `read(k, socket, batch)` takes what socket `k` holds (one datagram or a batch of them)
+/// into `batch` without waiting, and fails with `WouldBlock` when it holds nothing; it must
+/// read through tokio (`try_recv_from`, `try_io`) so that an empty socket clears its
+/// readiness. The sockets are read in turn, a read each, until `n` have come: when the other
+/// side sent one datagram to each socket, `n` reads take them all and no read finds its
+/// socket empty. Only when a pass brings nothing does the side wait, for any socket to become
+/// readable. The batch is sorted by `key` (stable, so each socket's datagrams stay in arrival
+/// order), so the order does not depend on when each datagram reached its socket. `Err` with what did come when some
+/// are still missing after [`MISSING_DATAGRAM_TIMEOUT`].
+pub async fn read_batch<T>(
+    sockets: &[Arc<UdpSocket>],
     n: u64,
-    socket: impl Fn(&T) -> usize,
-) -> Result<Vec<T>, Option<Vec<T>>> {
+    mut read: impl FnMut(usize, &UdpSocket, &mut Vec<T>) -> io::Result<()>,
+    key: impl Fn(&T) -> usize,
+) -> Result<Vec<T>, Vec<T>> {
     let mut batch = Vec::with_capacity(n.min(4096) as usize);
-    let mut complete = true;
+    let mut give_up = None;
     while (batch.len() as u64) < n {
-        match tokio::time::timeout(MISSING_DATAGRAM_TIMEOUT, rx.recv()).await {
-            Ok(Some(d)) => batch.push(d),
-            Ok(None) => return Err(None),
-            Err(_) => {
-                tracing::warn!(
-                    missing = n - batch.len() as u64,
-                    "lock-step turns: datagrams the other side sent did not arrive; going on"
-                );
-                complete = false;
+        let before = batch.len();
+        for (k, sock) in sockets.iter().enumerate() {
+            if batch.len() as u64 >= n {
                 break;
             }
+            match read(k, sock, &mut batch) {
+                Ok(()) => {}
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                // An ICMP "port unreachable" for an earlier send: it says nothing of what
+                // this socket holds, and the next read goes on.
+                Err(e) => tracing::debug!(error = %e, socket = k, "receive failed"),
+            }
+        }
+        if batch.len() > before {
+            continue;
+        }
+        let at =
+            *give_up.get_or_insert_with(|| tokio::time::Instant::now() + MISSING_DATAGRAM_TIMEOUT);
+        let any_readable = std::future::poll_fn(|cx| {
+            // Every socket registers the waker, so whichever becomes readable wakes us.
+            let ready = sockets
+                .iter()
+                .fold(false, |r, s| s.poll_recv_ready(cx).is_ready() | r);
+            if ready {
+                Poll::Ready(())
+            } else {
+                Poll::Pending
+            }
+        });
+        if tokio::time::timeout_at(at, any_readable).await.is_err() {
+            tracing::warn!(
+                missing = n - batch.len() as u64,
+                "lock-step turns: datagrams the other side sent did not arrive; going on"
+            );
+            batch.sort_by_key(&key);
+            return Err(batch);
         }
     }
-    batch.sort_by_key(|d| socket(d));
-    if complete {
-        Ok(batch)
-    } else {
-        Err(Some(batch))
-    }
+    batch.sort_by_key(&key);
+    Ok(batch)
 }
 
 #[cfg(test)]
@@ -247,22 +281,71 @@ mod tests {
         assert_eq!(client.count(), 3);
     }
 
+    async fn sockets(n: usize) -> Vec<Arc<UdpSocket>> {
+        let mut v = Vec::new();
+        for _ in 0..n {
+            v.push(Arc::new(UdpSocket::bind("127.0.0.1:0").await.unwrap()));
+        }
+        v
+    }
+
+    fn read_one(k: usize, s: &UdpSocket, batch: &mut Vec<(usize, u8)>) -> io::Result<()> {
+        let mut buf = [0u8; 8];
+        let (len, _) = s.try_recv_from(&mut buf)?;
+        assert_eq!(len, 1);
+        batch.push((k, buf[0]));
+        Ok(())
+    }
+
     #[tokio::test]
     async fn a_batch_is_ordered_by_socket_and_stable_within_one() {
-        let (tx, mut rx) = mpsc::channel(16);
-        for d in [(2, 'a'), (0, 'b'), (2, 'c'), (1, 'd'), (0, 'e'), (9, 'x')] {
-            tx.send(d).await.unwrap();
+        let socks = sockets(3).await;
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        for (k, c) in [
+            (2, b'a'),
+            (0, b'b'),
+            (2, b'c'),
+            (1, b'd'),
+            (0, b'e'),
+            (2, b'x'),
+        ] {
+            tx.send_to(&[c], socks[k].local_addr().unwrap()).unwrap();
         }
-        let b = receive_batch(&mut rx, 5, |d| d.0).await.unwrap();
-        let order: String = b.iter().map(|d| d.1).collect();
+        let b = read_batch(&socks, 5, read_one, |d| d.0).await.unwrap();
+        let order: String = b.iter().map(|d| d.1 as char).collect();
         assert_eq!(order, "bedac");
-        assert_eq!(
-            rx.recv().await,
-            Some((9, 'x')),
-            "the next turn's stays queued"
-        );
-        drop(tx);
-        assert_eq!(receive_batch(&mut rx, 1, |d| d.0).await.err(), Some(None));
+        let rest = read_batch(&socks, 1, read_one, |d| d.0).await.unwrap();
+        assert_eq!(rest, vec![(2, b'x')], "the next turn's stays queued");
+    }
+
+    /// A datagram that reaches its socket after the reading began is waited for.
+    #[tokio::test]
+    async fn a_late_datagram_is_waited_for() {
+        let socks = sockets(2).await;
+        let to = socks[1].local_addr().unwrap();
+        let late = tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+            let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+            tx.send_to(b"z", to).unwrap();
+        });
+        let b = read_batch(&socks, 1, read_one, |d| d.0).await.unwrap();
+        assert_eq!(b, vec![(1, b'z')]);
+        late.await.unwrap();
+    }
+
+    /// A datagram that never comes: after the timeout (on tokio's paused clock here) the turn
+    /// goes on with what did come.
+    #[tokio::test(start_paused = true)]
+    async fn a_missing_datagram_times_out_with_what_came() {
+        let socks = sockets(2).await;
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        tx.send_to(b"q", socks[0].local_addr().unwrap()).unwrap();
+        // Delivered before the clock may jump.
+        socks[0].readable().await.unwrap();
+        let t0 = tokio::time::Instant::now();
+        let b = read_batch(&socks, 2, read_one, |d| d.0).await.unwrap_err();
+        assert_eq!(b, vec![(0, b'q')]);
+        assert!(t0.elapsed() >= MISSING_DATAGRAM_TIMEOUT);
     }
 
     #[tokio::test]

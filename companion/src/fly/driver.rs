@@ -394,7 +394,6 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     let map = port_map(&specs, |i| sockets.local_addr(core.link_of(i)));
     eprint!("{map}");
 
-    let (mut rx, readers) = sockets.spawn_readers(&clock);
     let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), real_time)?;
     let mut progress = opts.soak.is_some().then(ProgressLine::new);
 
@@ -407,6 +406,16 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     // on its turn on what the other sent (sitl_sim::turns).
     #[cfg(feature = "sitl")]
     let mut turns = rig.as_ref().and_then(|r| r.turns());
+    // Taking turns, the flight reads its sockets itself on its turn; else reader tasks do.
+    #[cfg(feature = "sitl")]
+    let mut turn_readers = turns.as_ref().map(|_| sockets.turn_readers());
+    #[cfg(feature = "sitl")]
+    let (mut rx, readers) = match turns {
+        Some(_) => (tokio::sync::mpsc::channel(1).1, Vec::new()),
+        None => sockets.spawn_readers(&clock),
+    };
+    #[cfg(not(feature = "sitl"))]
+    let (mut rx, readers) = sockets.spawn_readers(&clock);
     #[cfg(feature = "sitl")]
     let mut my_turn = true;
     let mut datagrams_sent = 0u64;
@@ -486,11 +495,8 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
                 n = t.client_turn() => {
                     let Some(n) = n else { bail!("the bundled SITL stopped before the flight ended") };
                     my_turn = true;
-                    let batch = match sitl_sim::turns::receive_batch(&mut rx, n, |d| d.link).await {
-                        Ok(b) | Err(Some(b)) => b,
-                        Err(None) => bail!("every socket closed"),
-                    };
-                    for d in batch {
+                    let readers = turn_readers.as_mut().expect("taking turns");
+                    for d in sockets.read_turn(readers, n, &clock).await {
                         core.handle_datagram(clock.now(), d.link, d.from, &d.bytes);
                         trigger = Some(d.at);
                     }

@@ -139,11 +139,33 @@ impl Sockets {
             .iter()
             .zip(&self.demux)
             .map(|(s, d)| {
-                let reader = read_loop(s.clone(), d.clone(), self.stamp, clock.clone(), tx.clone());
-                tokio::spawn(reader)
+                let reader = Reader::new(d.clone(), self.stamp);
+                tokio::spawn(read_loop(s.clone(), reader, clock.clone(), tx.clone()))
             })
             .collect();
         (rx, readers)
+    }
+
+    /// A [`Reader`] per socket, for [`Sockets::read_turn`].
+    #[cfg(feature = "sitl")]
+    pub fn turn_readers(&self) -> Vec<Reader> {
+        self.demux
+            .iter()
+            .map(|d| Reader::new(d.clone(), self.stamp))
+            .collect()
+    }
+
+    /// The `n` datagrams the bundled SITL sent in its turn, read on the flight's own task
+    /// ([`sitl_sim::turns::read_batch`]) and ordered by link; what did come when some are
+    /// missing after the turns' timeout.
+    #[cfg(feature = "sitl")]
+    pub async fn read_turn(&self, readers: &mut [Reader], n: u64, clock: &Clock) -> Vec<Datagram> {
+        let read = |k: usize, sock: &UdpSocket, batch: &mut Vec<Datagram>| {
+            readers[k].take(sock, clock, batch)
+        };
+        match sitl_sim::turns::read_batch(&self.socks, n, read, |d| d.link).await {
+            Ok(b) | Err(b) => b,
+        }
     }
 
     /// Sends `batch` in order, consecutive datagrams of one socket a system call at a time
@@ -233,36 +255,67 @@ async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
     sent as u64
 }
 
-async fn read_loop(
-    sock: Arc<UdpSocket>,
+/// What one socket's reading needs: its slots, its demultiplexer and whether it takes in
+/// arrival stamps. A reader task and a flight taking turns both read through it.
+pub(crate) struct Reader {
+    slots: Vec<Vec<u8>>,
+    got: Vec<Received>,
     demux: Arc<Demux>,
     stamp: bool,
+}
+
+impl Reader {
+    fn new(demux: Arc<Demux>, stamp: bool) -> Self {
+        Self {
+            slots: vec![vec![0u8; SLOT]; RECV_BATCH],
+            got: Vec::with_capacity(RECV_BATCH),
+            demux,
+            stamp,
+        }
+    }
+
+    /// Takes what `sock` holds, up to a batch, into `out` without waiting; `WouldBlock` (and
+    /// the socket's readiness cleared) when it holds nothing.
+    fn take(
+        &mut self,
+        sock: &UdpSocket,
+        clock: &Clock,
+        out: &mut Vec<Datagram>,
+    ) -> std::io::Result<()> {
+        let (slots, got, stamp) = (&mut self.slots, &mut self.got, self.stamp);
+        sock.try_io(tokio::io::Interest::READABLE, || {
+            mmsg::recv(sock, slots, got, stamp)
+        })?;
+        let (read_at, t) = (Instant::now(), clock.now());
+        let read_wall = stamp
+            .then(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
+            .and_then(Result::ok);
+        out.extend(self.got.iter().zip(&self.slots).map(|(r, slot)| Datagram {
+            link: self.demux.link(r.from),
+            from: r.from,
+            bytes: slot[..r.len.min(SLOT)].to_vec(),
+            at: arrival(read_at, read_wall, r.arrived),
+            t,
+        }));
+        Ok(())
+    }
+}
+
+async fn read_loop(
+    sock: Arc<UdpSocket>,
+    mut reader: Reader,
     clock: Clock,
     tx: mpsc::Sender<Datagram>,
 ) {
-    let mut slots = vec![vec![0u8; SLOT]; RECV_BATCH];
-    let mut got: Vec<Received> = Vec::with_capacity(RECV_BATCH);
+    let mut taken = Vec::with_capacity(RECV_BATCH);
     loop {
         if let Err(e) = sock.readable().await {
             tracing::debug!(error = %e, "socket not readable");
             return;
         }
-        match sock.try_io(tokio::io::Interest::READABLE, || {
-            mmsg::recv(&sock, &mut slots, &mut got, stamp)
-        }) {
+        match reader.take(&sock, &clock, &mut taken) {
             Ok(()) => {
-                let (read_at, t) = (Instant::now(), clock.now());
-                let read_wall = stamp
-                    .then(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
-                    .and_then(Result::ok);
-                for (k, r) in got.iter().enumerate() {
-                    let d = Datagram {
-                        link: demux.link(r.from),
-                        from: r.from,
-                        bytes: slots[k][..r.len.min(SLOT)].to_vec(),
-                        at: arrival(read_at, read_wall, r.arrived),
-                        t,
-                    };
+                for d in taken.drain(..) {
                     if tx.send(d).await.is_err() {
                         return;
                     }

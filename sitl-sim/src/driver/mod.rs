@@ -99,19 +99,22 @@ impl Sim {
 
         let (data_tx, data_rx) = mpsc::channel::<Datagram>(8192);
         let mut readers = Vec::new();
-        for (k, s) in shared.iter().enumerate() {
-            readers.push(tokio::spawn(read_loop(
-                s.clone(),
-                Route::Shared(k),
-                data_tx.clone(),
-            )));
-        }
-        for (i, s) in sockets.iter().enumerate() {
-            readers.push(tokio::spawn(read_loop(
-                s.clone(),
-                Route::Vehicle(i),
-                data_tx.clone(),
-            )));
+        // Taking turns, the driver reads the sockets itself on its turn (`run_turns`).
+        if cfg.time != TimeMode::Turns {
+            for (k, s) in shared.iter().enumerate() {
+                readers.push(tokio::spawn(read_loop(
+                    s.clone(),
+                    Route::Shared(k),
+                    data_tx.clone(),
+                )));
+            }
+            for (i, s) in sockets.iter().enumerate() {
+                readers.push(tokio::spawn(read_loop(
+                    s.clone(),
+                    Route::Vehicle(i),
+                    data_tx.clone(),
+                )));
+            }
         }
         drop(data_tx);
         let (ctrl_tx, ctrl_rx) = mpsc::unbounded_channel();
@@ -368,7 +371,7 @@ impl Driver {
             TimeMode::Lockstep { timeout, pace } => {
                 self.run_lockstep(timeout, pace, &mut data, &mut ctrl).await
             }
-            TimeMode::Turns => self.run_turns(&mut data, &mut ctrl).await,
+            TimeMode::Turns => self.run_turns(&mut ctrl).await,
         }
         if let Some(t) = &self.turns {
             t.close();

@@ -3,21 +3,23 @@
 use super::{Ctrl, Datagram, Driver};
 use crate::fleet::Route;
 use crate::turns;
+use std::sync::Arc;
 use std::time::Duration;
+use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 impl Driver {
     /// Turn-taking with the in-process client (see [`crate::turns`]): on each turn, the
     /// datagrams the client sent, then the fleet at the same instant (immediate answers),
     /// else the clock to the earlier of the fleet's next event and the client's deadline.
-    pub(super) async fn run_turns(
-        &mut self,
-        data: &mut mpsc::Receiver<Datagram>,
-        ctrl: &mut mpsc::UnboundedReceiver<Ctrl>,
-    ) {
+    pub(super) async fn run_turns(&mut self, ctrl: &mut mpsc::UnboundedReceiver<Ctrl>) {
         let Some(mut turns) = self.turns.clone() else {
             return;
         };
+        // Read in this order; a datagram's route is its socket's place in it.
+        let sockets: Vec<Arc<UdpSocket>> =
+            self.shared.iter().chain(&self.sockets).cloned().collect();
+        let mut buf = vec![0u8; 65_536];
         self.advance(Duration::ZERO);
         // Rounds in a row at one instant with nothing exchanged: a guard against a deadline
         // that never moves on.
@@ -36,9 +38,7 @@ impl Driver {
                     None => return,
                 },
             };
-            if !self.receive_batch(h.sent, data).await {
-                return;
-            }
+            self.receive_batch(h.sent, &sockets, &mut buf).await;
             while let Ok(c) = ctrl.try_recv() {
                 if !self.control(Some(c)) {
                     return;
@@ -73,24 +73,30 @@ impl Driver {
         }
     }
 
-    /// Ingests the `n` datagrams the client sent in its turn, in a fixed order. Returns
-    /// false when the sockets are gone.
-    async fn receive_batch(&mut self, n: u64, data: &mut mpsc::Receiver<Datagram>) -> bool {
-        let key = |d: &Datagram| match d.route {
-            Route::Shared(k) => k,
-            Route::Vehicle(i) => i + 1 + self.shared.len(),
+    /// Ingests the `n` datagrams the client sent in its turn, read from `sockets` (the
+    /// shared ports, then the vehicles' own) in a fixed order.
+    async fn receive_batch(&mut self, n: u64, sockets: &[Arc<UdpSocket>], buf: &mut [u8]) {
+        let shared = self.shared.len();
+        let read = |k: usize, sock: &UdpSocket, batch: &mut Vec<(usize, Datagram)>| {
+            let (len, from) = sock.try_recv_from(buf)?;
+            let route = if k < shared {
+                Route::Shared(k)
+            } else {
+                Route::Vehicle(k - shared)
+            };
+            let bytes = buf[..len].to_vec();
+            batch.push((k, Datagram { route, from, bytes }));
+            Ok(())
         };
-        let batch = match turns::receive_batch(data, n, key).await {
+        let batch = match turns::read_batch(sockets, n, read, |d| d.0).await {
             Ok(b) => b,
-            Err(Some(b)) => {
+            Err(b) => {
                 self.fleet.lockstep_timeout_missing();
                 b
             }
-            Err(None) => return false,
         };
-        for d in batch {
+        for (_, d) in batch {
             self.ingest(d);
         }
-        true
     }
 }
