@@ -118,25 +118,69 @@ impl Hist {
     }
 }
 
+/// Values a [`Windowed`] holds before counting them. A flight of a hundred vehicles keeps
+/// 800 histograms of 9 KiB, far more than the caches hold, and each frame's record touched its
+/// histogram's header and a counter line, both cold: a tenth of the companion's CPU. Counted
+/// 32 at a time, the values of one stream (which cluster in a few counters) pay those loads
+/// once per batch; the figures are the same, since every reading counts the waiting values.
+const PENDING: usize = 32;
+
 /// A histogram per window and one for the whole run: the window's is merged into the run's
 /// when the window closes.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct Windowed {
-    pub window: Hist,
-    pub run: Hist,
+    window: Hist,
+    run: Hist,
+    /// Values of the open window not yet in `window` (us, saturated at `u32::MAX`, far above
+    /// the histograms' minute).
+    pending: [u32; PENDING],
+    pending_len: usize,
+}
+
+impl Default for Windowed {
+    fn default() -> Self {
+        Self {
+            window: Hist::default(),
+            run: Hist::default(),
+            pending: [0; PENDING],
+            pending_len: 0,
+        }
+    }
 }
 
 impl Windowed {
     pub fn record(&mut self, d: Duration) {
-        self.window.record(d);
+        self.record_us(d.as_micros().min(u128::from(u64::MAX)) as u64);
     }
 
     pub fn record_us(&mut self, us: u64) {
-        self.window.record_us(us);
+        self.pending[self.pending_len] = us.min(u64::from(u32::MAX)) as u32;
+        self.pending_len += 1;
+        if self.pending_len == PENDING {
+            self.flush();
+        }
+    }
+
+    fn flush(&mut self) {
+        for &us in &self.pending[..self.pending_len] {
+            self.window.record_us(u64::from(us));
+        }
+        self.pending_len = 0;
+    }
+
+    /// Values recorded in all, the open window's included.
+    pub fn count(&self) -> u64 {
+        self.run.len() + self.window.len() + self.pending_len as u64
+    }
+
+    /// The closed windows' histogram.
+    pub fn run(&self) -> &Hist {
+        &self.run
     }
 
     /// The window's figures; then the window is folded into the run.
     pub fn close(&mut self) -> Figures {
+        self.flush();
         let f = self.window.figures();
         self.run.merge(&self.window);
         self.window.reset();
@@ -145,14 +189,15 @@ impl Windowed {
 
     /// The run's figures including the open window.
     pub fn run_figures(&self) -> Figures {
-        let mut all = self.run.clone();
-        all.merge(&self.window);
-        all.figures()
+        self.run_with_window().figures()
     }
 
     pub fn run_with_window(&self) -> Hist {
         let mut all = self.run.clone();
         all.merge(&self.window);
+        for &us in &self.pending[..self.pending_len] {
+            all.record_us(u64::from(us));
+        }
         all
     }
 }
@@ -178,6 +223,33 @@ mod tests {
         assert!((h.figures().max - 60_000.0).abs() / 60_000.0 < 0.01);
     }
 
+    /// Counting in batches changes no figure: windows of lengths around the batch size give
+    /// what one histogram fed every value directly gives, open window included.
+    #[test]
+    fn batched_counting_gives_the_figures_of_direct_counting() {
+        let mut w = Windowed::default();
+        let (mut direct_run, mut k) = (Hist::default(), 0u64);
+        for window in [0usize, 1, 31, 32, 33, 64, 95, 7] {
+            let mut direct = Hist::default();
+            for _ in 0..window {
+                // Spread over four decades, with repeats.
+                let us = 1 + (k * 7919) % 40_000;
+                k += 1;
+                w.record_us(us);
+                direct.record_us(us);
+                direct_run.record_us(us);
+                assert_eq!(w.count(), direct_run.len());
+            }
+            assert_eq!(
+                w.run_figures(),
+                direct_run.figures(),
+                "open window of {window}"
+            );
+            assert_eq!(w.close(), direct.figures(), "window of {window}");
+            assert_eq!(w.run().figures(), direct_run.figures());
+        }
+    }
+
     #[test]
     fn windows_fold_into_the_run() {
         let mut w = Windowed::default();
@@ -189,9 +261,9 @@ mod tests {
         assert_eq!(f.count, 3);
         assert!((f.max - 500.0).abs() < 5.0);
         assert_eq!(w.close().count, 1);
-        assert_eq!(w.window.len(), 0);
-        assert_eq!(w.run.len(), 3);
-        let b = w.run.buckets(2.0);
+        assert_eq!(w.count(), 3);
+        assert_eq!(w.run().len(), 3);
+        let b = w.run().buckets(2.0);
         assert_eq!(b.iter().map(|x| x[1]).sum::<f64>(), 3.0);
     }
 }

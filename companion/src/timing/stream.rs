@@ -121,9 +121,7 @@ impl Stream {
         if self.window_gap.is_none_or(|(_, g)| d > g) {
             self.window_gap = Some((prev, d));
         }
-        if self.threshold.is_none()
-            && self.inter.window.len() + self.inter.run.len() >= MEDIAN_AFTER
-        {
+        if self.threshold.is_none() && self.inter.count() >= MEDIAN_AFTER {
             self.threshold = Some(
                 self.inter
                     .run_with_window()
@@ -172,8 +170,8 @@ impl Stream {
             max_gap_at_s: gap.map_or(0.0, |g| g.0.as_secs_f64()),
             gaps: self.window_gaps,
         };
-        if self.fixed.is_none() && self.inter.run.len() >= MEDIAN_AFTER {
-            self.threshold = Some(self.inter.run.quantile(0.5).mul_f64(self.factor));
+        if self.fixed.is_none() && self.inter.run().len() >= MEDIAN_AFTER {
+            self.threshold = Some(self.inter.run().quantile(0.5).mul_f64(self.factor));
         }
         self.window_count = 0;
         self.window_gap = None;
