@@ -146,6 +146,8 @@ pub struct Fleet {
     lockstep_steps: u64,
     /// Scratch of `on_datagram`: which vehicles a datagram reached.
     hit: Vec<bool>,
+    /// Scratch of the collision checks: every vehicle's formation-frame position.
+    positions: Vec<[f64; 3]>,
     /// Turn-taking lock-step: turns that went on without datagrams the client sent.
     turn_timeouts: u64,
     unroutable: u64,
@@ -211,6 +213,7 @@ impl Fleet {
             out: VecDeque::new(),
             lockstep_steps: 0,
             hit: Vec::new(),
+            positions: Vec::new(),
             turn_timeouts: 0,
             unroutable: 0,
         }
@@ -299,14 +302,15 @@ impl Fleet {
                 return;
             };
             let target = msg.target_system_id();
-            let dests: Box<dyn Iterator<Item = usize>> = match (route, target) {
-                (Route::Vehicle(i), _) => Box::new(std::iter::once(i)),
-                (Route::Shared(k), Some(0) | None) => Box::new(network_members(k, n)),
+            // Every destination set is a range of vehicles: no allocation per frame.
+            let dests = match (route, target) {
+                (Route::Vehicle(i), _) => i..i + 1,
+                (Route::Shared(k), Some(0) | None) => network_members(k, n),
                 (Route::Shared(k), Some(t)) => match network_vehicle(k, n, t) {
-                    Some(i) => Box::new(std::iter::once(i)),
+                    Some(i) => i..i + 1,
                     None => {
                         unroutable += 1;
-                        Box::new(std::iter::empty())
+                        0..0
                     }
                 },
             };
@@ -412,10 +416,11 @@ impl Fleet {
             for m in self.members.iter_mut() {
                 m.v.advance_physics(t);
             }
-            let pos: Vec<[f64; 3]> = (0..self.members.len())
-                .map(|i| self.formation_position(i))
-                .collect();
+            let mut pos = std::mem::take(&mut self.positions);
+            pos.clear();
+            pos.extend((0..self.members.len()).map(|i| self.formation_position(i)));
             self.monitor.check(t, &pos, &self.world, self.r_a);
+            self.positions = pos;
             self.next_check += COLLISION_PERIOD;
         }
         let now = self.now;
