@@ -171,8 +171,12 @@ impl Stepper {
             }
             UpdateOrder::Sequential => {
                 commands.clear();
+                let leader = leader_index(states.len());
+                let mut frame = self.controller.frame(states, self.goal);
                 for i in 0..states.len() {
-                    let mut c = self.controller.command(i, states, &self.world, self.goal);
+                    let mut c =
+                        self.controller
+                            .command_in(i, states, &frame, &self.world, self.goal);
                     if let Some(safety) = &self.safety {
                         self.positions.clear();
                         self.positions.extend(states.iter().map(|s| s.p));
@@ -183,6 +187,10 @@ impl Stepper {
                     }
                     states[i].advance(c.u, self.dt);
                     commands.push(c);
+                    // The frame is the leader's: it moves when the leader does.
+                    if i == leader {
+                        frame = self.controller.frame(states, self.goal);
+                    }
                 }
             }
         }

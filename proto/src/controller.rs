@@ -253,8 +253,25 @@ impl Controller {
     /// Command for UAV `i` alone, looking at every other UAV: for the sequential update, where
     /// positions change between UAVs and a grid would go stale.
     pub fn command(&self, i: usize, states: &[UavState], world: &World, goal: Vec2) -> Command {
-        let frame = FormationFrame::with_wings(states, goal, self.alpha_sin_cos);
-        self.command_from(i, states, &frame, world, goal, all_others(i, states.len()))
+        self.command_in(i, states, &self.frame(states, goal), world, goal)
+    }
+
+    /// Where the V is anchored for these states (the leader's state and the goal alone).
+    pub fn frame(&self, states: &[UavState], goal: Vec2) -> FormationFrame {
+        FormationFrame::with_wings(states, goal, self.alpha_sin_cos)
+    }
+
+    /// [`Controller::command`] in a frame the caller keeps: the sequential update needs a new
+    /// one only after the leader moves.
+    pub fn command_in(
+        &self,
+        i: usize,
+        states: &[UavState],
+        frame: &FormationFrame,
+        world: &World,
+        goal: Vec2,
+    ) -> Command {
+        self.command_from(i, states, frame, world, goal, all_others(i, states.len()))
     }
 
     /// Command for UAV `i` given the candidate UAVs it may interact with. Range gates are
