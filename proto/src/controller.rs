@@ -216,7 +216,7 @@ impl Controller {
         if states.is_empty() {
             return;
         }
-        let frame = FormationFrame::with_wings(states, goal, self.alpha_sin_cos);
+        let frame = self.frame(states, goal);
         // Small formations: a double loop is cheaper than the grid and gives the same bits.
         let gated = self.params.profile.reconfiguration_range == ReconfigurationRange::Sensing
             && states.len() > GRID_MIN_UAVS;

@@ -50,13 +50,18 @@ impl Figures {
     }
 }
 
+/// `d` in whole microseconds, saturated.
+fn micros(d: Duration) -> u64 {
+    d.as_micros().min(u128::from(u64::MAX)) as u64
+}
+
 fn ms(us: u64) -> f64 {
     us as f64 / 1e3
 }
 
 impl Hist {
     pub fn record(&mut self, d: Duration) {
-        self.record_us(d.as_micros().min(u128::from(u64::MAX)) as u64);
+        self.record_us(micros(d));
     }
 
     pub fn record_us(&mut self, us: u64) {
@@ -150,7 +155,7 @@ impl Default for Windowed {
 
 impl Windowed {
     pub fn record(&mut self, d: Duration) {
-        self.record_us(d.as_micros().min(u128::from(u64::MAX)) as u64);
+        self.record_us(micros(d));
     }
 
     pub fn record_us(&mut self, us: u64) {
