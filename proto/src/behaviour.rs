@@ -4,7 +4,7 @@
 //! guard off the singular formulas are reproduced as published and only the final
 //! [`saturate`](crate::geom::saturate) keeps the sum finite.
 
-use crate::geom::{Vec2, direction_or};
+use crate::geom::{Vec2, along};
 use crate::world::{Boundary, Gate};
 
 /// Formation behaviour (eq. 5): steer towards the desired slot and move with the leader.
@@ -34,21 +34,29 @@ pub fn goal(p: Vec2, p_goal: Vec2, k_g: f64, speed_limit: Option<f64>, deadband:
 /// it the published formula applies, including its inward push from inside.
 #[inline]
 pub fn obstacle(b: &Boundary, k_o: f64, r_s: f64, gate: Gate, guard: Option<f64>) -> Vec2 {
+    // k_o (1/d^2 - 1/r_s^2) along the direction, as k_o (r_s^2 - d^2) / (r_s^2 d^2) over one
+    // division with the direction's norm (`along`).
+    let push = |d: f64, from_point: Vec2, fallback: Vec2| {
+        let (r2, d2) = (r_s * r_s, d * d);
+        along(from_point, b.distance, k_o * (r2 - d2), r2 * d2, fallback)
+    };
     match guard {
         Some(eps) => {
             if !b.inside && !gate.admits(b.distance, r_s) {
                 return Vec2::zeros();
             }
             let d = if b.inside { eps } else { b.distance.max(eps) };
-            k_o * (1.0 / (d * d) - 1.0 / (r_s * r_s)) * b.outward
+            // Out of the obstacle: away from the boundary point outside, towards it inside.
+            let out = if b.inside { -b.offset } else { b.offset };
+            push(d, out, b.normal)
         }
         None => {
             if !gate.admits(b.distance, r_s) {
                 return Vec2::zeros();
             }
             // (p - p_o) / |p - p_o|: points into the obstacle when inside, as published.
-            let dir = if b.inside { -b.outward } else { b.outward };
-            k_o * (1.0 / (b.distance * b.distance) - 1.0 / (r_s * r_s)) * dir
+            let on_edge = if b.inside { -b.normal } else { b.normal };
+            push(b.distance, b.offset, on_edge)
         }
     }
 }
@@ -72,7 +80,7 @@ pub fn collision(
     if let Some(eps) = guard {
         delta = delta.max(eps);
     }
-    k_c * (-beta_c * delta).exp() / delta * direction_or(p_ij, fallback)
+    along(p_ij, dist, k_c * (-beta_c * delta).exp(), delta, fallback)
 }
 
 /// Reconfiguration between same-wing UAVs (eq. 10): always repulsive, strongest when the pair
@@ -92,7 +100,13 @@ pub fn reconfiguration(
     if let Some(eps) = guard {
         delta = delta.max(eps);
     }
-    k_r * pow_beta((dist - d_ij).abs(), beta_r) / (delta * delta) * direction_or(p_ij, fallback)
+    along(
+        p_ij,
+        dist,
+        k_r * pow_beta((dist - d_ij).abs(), beta_r),
+        delta * delta,
+        fallback,
+    )
 }
 
 /// `x^beta` for `x >= 0`: the published exponent 2.5 as `x^2 sqrt(x)`, a square and a root
@@ -148,7 +162,8 @@ mod tests {
             point: v2(0.0, 0.0),
             distance: 1.0,
             inside: false,
-            outward: v2(1.0, 0.0),
+            offset: v2(1.0, 0.0),
+            normal: v2(1.0, 0.0),
         };
         assert!(close(
             obstacle(&b, 1.0, 2.0, Gate::Strict, Some(0.01)),
@@ -158,7 +173,11 @@ mod tests {
             obstacle(&b, 0.5, 2.0, Gate::Strict, None),
             v2(0.375, 0.0)
         ));
-        let far = Boundary { distance: 2.0, ..b };
+        let far = Boundary {
+            distance: 2.0,
+            offset: v2(2.0, 0.0),
+            ..b
+        };
         assert_eq!(obstacle(&far, 1.0, 2.0, Gate::Strict, None), v2(0.0, 0.0));
         // Exactly at r_s under the inclusive gate: 1/4 - 1/4 = 0 anyway.
         assert!(close(
@@ -174,7 +193,8 @@ mod tests {
             point: v2(1.0, 0.0),
             distance: 0.5,
             inside: true,
-            outward: v2(1.0, 0.0),
+            offset: v2(-0.5, 0.0),
+            normal: v2(1.0, 0.0),
         };
         let guarded = obstacle(&b, 1.0, 2.0, Gate::Strict, Some(0.01));
         assert!(guarded.x > 1000.0 && guarded.y == 0.0);

@@ -34,6 +34,23 @@ pub fn direction_or(v: Vec2, fallback: Vec2) -> Vec2 {
     }
 }
 
+/// `magnitude_num / magnitude_den` along the direction of `v` (whose norm the caller has as
+/// `n`), or along `fallback` when `v` is too short to have one, as [`direction_or`] decides.
+///
+/// The behaviour terms are a magnitude over a denominator times a direction; folding the
+/// direction's `1 / n` into the one division leaves a single division where there were three
+/// (the magnitude's and the direction's two): roots and divisions share one unit, which the
+/// behaviour stack keeps busy. The result differs from the term computed in that order only
+/// in its last bits.
+#[inline]
+pub fn along(v: Vec2, n: f64, magnitude_num: f64, magnitude_den: f64, fallback: Vec2) -> Vec2 {
+    if n > TINY && n.is_finite() {
+        v * (magnitude_num / (magnitude_den * n))
+    } else {
+        fallback * (magnitude_num / magnitude_den)
+    }
+}
+
 /// Deterministic, antisymmetric direction that separates two coincident UAVs `i` and `j`:
 /// `pair_fallback(i, j) == -pair_fallback(j, i)`, so the pair pushes itself apart.
 pub fn pair_fallback(i: usize, j: usize) -> Vec2 {

@@ -198,25 +198,32 @@ pub struct Boundary {
     /// Unsigned distance from the UAV to `point`.
     pub distance: f64,
     pub inside: bool,
-    /// Unit vector pointing away from the obstacle at the UAV, defined even at distance 0.
-    pub outward: Vec2,
+    /// The UAV's position minus `point`, unnormalised: the behaviour stack folds the
+    /// normalisation into its own division.
+    pub offset: Vec2,
+    /// The obstacle's outward surface normal at `point`: the direction at distance 0.
+    pub normal: Vec2,
 }
 
 impl Boundary {
     fn from_closest(p: Vec2, point: Vec2, inside: bool, surface_normal: Vec2) -> Self {
-        let diff = p - point;
-        let distance = diff.norm();
-        let away = direction_or(diff, surface_normal);
-        let outward = if inside && distance > TINY {
+        let offset = p - point;
+        Self {
+            point,
+            distance: offset.norm(),
+            inside,
+            offset,
+            normal: surface_normal,
+        }
+    }
+
+    /// Unit vector pointing away from the obstacle at the UAV, defined even at distance 0.
+    pub fn outward(&self) -> Vec2 {
+        let away = direction_or(self.offset, self.normal);
+        if self.inside && self.distance > TINY {
             -away
         } else {
             away
-        };
-        Self {
-            point,
-            distance,
-            inside,
-            outward,
         }
     }
 
@@ -404,14 +411,14 @@ mod tests {
         assert_eq!(b.point, v2(2.0, 1.0));
         assert!((b.distance - 1.0).abs() < 1e-12);
         assert!(!b.inside);
-        assert_eq!(b.outward, v2(1.0, 0.0));
+        assert_eq!(b.outward(), v2(1.0, 0.0));
 
         let b = sq.closest(v2(1.0, 0.5));
         assert!(b.inside);
         assert_eq!(b.point, v2(1.0, 0.0));
         assert!((b.distance - 0.5).abs() < 1e-12);
         // Inside, "away" is towards the nearest edge and out of the polygon.
-        assert_eq!(b.outward, v2(0.0, -1.0));
+        assert_eq!(b.outward(), v2(0.0, -1.0));
         assert!((b.signed_distance() + 0.5).abs() < 1e-12);
     }
 
@@ -424,7 +431,7 @@ mod tests {
         for o in [ccw, cw] {
             let b = o.closest(v2(1.0, 2.0));
             assert_eq!(b.distance, 0.0);
-            assert_eq!(b.outward, v2(0.0, 1.0));
+            assert_eq!(b.outward(), v2(0.0, 1.0));
         }
     }
 
@@ -447,7 +454,7 @@ mod tests {
         let b = c.closest(v2(0.0, 0.0));
         assert!(b.inside);
         assert!((b.distance - 1.0).abs() < 1e-12);
-        assert!((b.outward.norm() - 1.0).abs() < 1e-12);
+        assert!((b.outward().norm() - 1.0).abs() < 1e-12);
     }
 
     #[test]
