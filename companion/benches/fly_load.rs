@@ -11,7 +11,7 @@ use companion::fly::{FlyOptions, SitlOptions, fly};
 use proto::Scenario;
 use proto::autopilot::Flavour;
 use proto::scenario::VehicleSection;
-use sitl_sim::{Sim, SimConfig, TimeMode};
+use sitl_sim::{Sim, SimConfig, StreamPhases, TimeMode};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -101,6 +101,9 @@ fn load_100(root: &Path, seconds: f64) {
                     cfg.boot_delay = Some(Duration::from_secs(2));
                     if std::env::var("FLY_LOAD_SHARED").is_ok_and(|v| v == "1") {
                         cfg.shared_port = Some(0);
+                    }
+                    if std::env::var("FLY_LOAD_ALIGNED").is_ok_and(|v| v == "1") {
+                        cfg.stream_phases = StreamPhases::Aligned;
                     }
                     let h = Sim::spawn(cfg).await.unwrap();
                     let ports: Vec<String> = h

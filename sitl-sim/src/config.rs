@@ -30,6 +30,24 @@ pub enum TimeMode {
     Turns,
 }
 
+/// Where each vehicle's stream schedule sits in time ([`VehicleConfig::stream_phase`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum StreamPhases {
+    /// In real time, each vehicle's schedule is shifted by its own phase, drawn from the
+    /// seed: as independent autopilots, which booted at unrelated instants and send on their
+    /// own schedules. The lock-step modes keep one grid whatever this says, so that a
+    /// period's telemetry of the whole fleet comes at one instant (one turn, one gate).
+    #[default]
+    Independent,
+    /// Every vehicle on one grid from sim time zero, in real time too: a period's telemetry
+    /// of the whole fleet comes as one burst (the worst case for a client's intake).
+    Aligned,
+}
+
+/// The widest phase drawn: over a second, a vehicle's phase is spread evenly within every
+/// stream interval up to a second.
+const PHASE_SPAN_US: u64 = 1_000_000;
+
 /// Where the vehicles send before anyone has talked to them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RemotePlan {
@@ -68,6 +86,7 @@ pub struct SimConfig {
     /// [`NETWORK_SIZE`] vehicles listens on this port + k (0: ephemeral ports).
     pub shared_port: Option<u16>,
     pub time: TimeMode,
+    pub stream_phases: StreamPhases,
     /// Faults for all links, then per-vehicle overrides.
     pub faults: FaultSpec,
     pub vehicle_faults: Vec<(usize, FaultSpec)>,
@@ -124,6 +143,7 @@ impl SimConfig {
             remote,
             shared_port: None,
             time: TimeMode::RealTime { speedup: 1.0 },
+            stream_phases: StreamPhases::default(),
             faults: FaultSpec::default(),
             vehicle_faults: vec![],
             seed: 1,
@@ -218,12 +238,14 @@ impl SimConfig {
                 *slot = f.clone();
             }
         }
+        let phases = self.stream_phases(n);
         let vehicles = self
             .origins
             .iter()
             .enumerate()
             .map(|(i, o)| {
                 let mut v = VehicleConfig::new(self.flavour, system_id(i));
+                v.stream_phase = phases[i];
                 v.home = self.home.offset(o.x, o.y);
                 v.model = self.model;
                 v.physics_dt = self.physics_dt;
@@ -243,6 +265,23 @@ impl SimConfig {
             signing_key: self.signing_key.clone(),
             epoch_us,
         }
+    }
+
+    /// Each of `n` vehicles' stream phase: drawn from the seed in real time with independent
+    /// phases, else zero.
+    fn stream_phases(&self, n: usize) -> Vec<Duration> {
+        use rand::{Rng, SeedableRng};
+        let independent = self.stream_phases == StreamPhases::Independent
+            && matches!(self.time, TimeMode::RealTime { .. });
+        if !independent {
+            return vec![Duration::ZERO; n];
+        }
+        // A stream of its own, apart from the links' faults.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(self.seed);
+        rng.set_stream(u64::from(u32::MAX) + 1);
+        (0..n)
+            .map(|_| Duration::from_micros(rng.random_range(0..PHASE_SPAN_US)))
+            .collect()
     }
 
     /// Checks the settings as [`Sim::spawn`] does, for in-memory runs.
@@ -328,5 +367,54 @@ impl fmt::Display for PortMap {
             )?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn phases(time: TimeMode, phases: StreamPhases, seed: u64) -> Vec<Duration> {
+        let mut c = SimConfig::loopback(Flavour::Px4, 20);
+        c.time = time;
+        c.stream_phases = phases;
+        c.seed = seed;
+        c.fleet_config(0)
+            .vehicles
+            .iter()
+            .map(|v| v.stream_phase)
+            .collect()
+    }
+
+    /// In real time every vehicle gets its own phase, the same for the same seed; the
+    /// lock-step modes and `Aligned` keep the fleet on one grid.
+    #[test]
+    fn stream_phases_are_per_vehicle_in_real_time_only() {
+        let rt = TimeMode::RealTime { speedup: 1.0 };
+        let p = phases(rt, StreamPhases::Independent, 7);
+        assert_eq!(p, phases(rt, StreamPhases::Independent, 7));
+        assert_ne!(p, phases(rt, StreamPhases::Independent, 8));
+        let mut distinct = p.clone();
+        distinct.sort();
+        distinct.dedup();
+        assert_eq!(distinct.len(), p.len(), "{p:?}");
+        assert!(p.iter().all(|d| *d < Duration::from_micros(PHASE_SPAN_US)));
+        // Spread over the span, not bunched: within a 20 ms period, both halves are used.
+        let early = p.iter().filter(|d| d.as_micros() % 20_000 < 10_000).count();
+        assert!((3..=17).contains(&early), "{p:?}");
+        let lockstep = TimeMode::Lockstep {
+            timeout: Duration::from_millis(250),
+            pace: None,
+        };
+        for (time, kind) in [
+            (rt, StreamPhases::Aligned),
+            (TimeMode::Turns, StreamPhases::Independent),
+            (lockstep, StreamPhases::Independent),
+        ] {
+            assert!(
+                phases(time, kind, 7).iter().all(|d| d.is_zero()),
+                "{time:?} {kind:?}"
+            );
+        }
     }
 }

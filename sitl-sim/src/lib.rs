@@ -22,7 +22,9 @@ mod unknown;
 pub mod vehicle;
 pub mod wire;
 
-pub use driver::{PortMap, Sim, SimConfig, SimError, SimHandle, TimeMode, VehiclePorts};
+pub use driver::{
+    PortMap, Sim, SimConfig, SimError, SimHandle, StreamPhases, TimeMode, VehiclePorts,
+};
 pub use faults::FaultSpec;
 pub use fleet::{CollisionEvent, CollisionKind, Summary};
 pub use vehicle::{GeoPoint, ModelParams, Response, Stream, Vehicle, VehicleConfig};

@@ -59,6 +59,11 @@ struct Args {
     /// All vehicles behind this one port (as a router does), told apart by system id.
     #[arg(long)]
     shared_port: Option<u16>,
+    /// In real time, keep every vehicle's streams on one schedule, so that a period's
+    /// telemetry of the whole fleet comes as one burst. By default each vehicle sends on its
+    /// own phase, drawn from the seed, as independent autopilots do.
+    #[arg(long)]
+    aligned_streams: bool,
     /// Seconds from boot until arming is allowed (PX4 default 3.5, ArduPilot 5; the real
     /// ArduPilot takes about 40).
     #[arg(long)]
@@ -178,6 +183,9 @@ fn build(args: &Args) -> Result<SimConfig> {
         cfg.remote = None;
     }
     cfg.shared_port = args.shared_port;
+    if args.aligned_streams {
+        cfg.stream_phases = sitl_sim::StreamPhases::Aligned;
+    }
     if let Some(b) = args.boot_delay {
         cfg.boot_delay = Some(seconds("--boot-delay", b, 3600.0)?);
     }

@@ -21,7 +21,7 @@
 //! # Ok(()) }
 //! ```
 
-use crate::driver::{Sim, SimConfig, SimError, SimHandle, TimeMode};
+use crate::driver::{Sim, SimConfig, SimError, SimHandle, StreamPhases, TimeMode};
 use crate::faults::FaultSpec;
 use crate::fleet::{FleetConfig, Summary};
 use crate::vehicle::ModelParams;
@@ -110,14 +110,16 @@ impl RigOptions {
 }
 
 /// The pure fleet of `scenario` under `options`, for runs in memory; checked as `Rig::start`
-/// checks it.
+/// checks it. A run in memory steps the fleet in virtual time from one deadline to the next,
+/// as lock-step does, so its vehicles share one stream grid ([`StreamPhases::Aligned`]).
 pub fn fleet_config(
     scenario: &Scenario,
     seed: u64,
     options: &RigOptions,
     epoch_us: u64,
 ) -> Result<FleetConfig, SimError> {
-    let cfg = options.sim_config(scenario, seed)?;
+    let mut cfg = options.sim_config(scenario, seed)?;
+    cfg.stream_phases = StreamPhases::Aligned;
     cfg.check()?;
     Ok(cfg.fleet_config(epoch_us))
 }

@@ -274,8 +274,9 @@ impl Reader {
         }
     }
 
-    /// Takes what `sock` holds, up to a batch, into `out` without waiting; `WouldBlock` (and
-    /// the socket's readiness cleared) when it holds nothing.
+    /// Takes what `sock` holds, up to a batch, into `out` without waiting; `WouldBlock` when
+    /// it holds nothing. The socket's readiness is cleared whenever the read showed it empty,
+    /// whether or not it brought datagrams.
     fn take(
         &mut self,
         sock: &UdpSocket,
@@ -283,9 +284,21 @@ impl Reader {
         out: &mut Vec<Datagram>,
     ) -> std::io::Result<()> {
         let (slots, got, stamp) = (&mut self.slots, &mut self.got, self.stamp);
-        sock.try_io(tokio::io::Interest::READABLE, || {
-            mmsg::recv(sock, slots, got, stamp)
-        })?;
+        got.clear();
+        let r = sock.try_io(tokio::io::Interest::READABLE, || {
+            // A read that proved the socket empty clears its readiness at once, its datagrams
+            // kept, instead of after one more read that would fail: that read was a second
+            // system call per wake-up where vehicles send on their own phases. Tokio keeps
+            // any readiness that came after it looked, so a datagram arriving meanwhile wakes.
+            match mmsg::recv(sock, slots, got, stamp)? {
+                Drained::Yes => Err(std::io::ErrorKind::WouldBlock.into()),
+                Drained::Unknown => Ok(()),
+            }
+        });
+        match r {
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && !self.got.is_empty() => {}
+            r => r?,
+        }
         let (read_at, t) = (Instant::now(), clock.now());
         let read_wall = stamp
             .then(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
@@ -329,6 +342,15 @@ async fn read_loop(
             }
         }
     }
+}
+
+/// Whether a read left its socket empty.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Drained {
+    /// Fewer datagrams came than were asked for: the queue was empty when the kernel looked.
+    Yes,
+    /// The batch came back full (or the read takes one datagram by design): more may wait.
+    Unknown,
 }
 
 /// One datagram taken in: its length, its source and, where the kernel stamps arrivals, when
@@ -405,7 +427,7 @@ mod mmsg {
         slots: &mut [Vec<u8>],
         got: &mut Vec<super::Received>,
         stamps: bool,
-    ) -> std::io::Result<()> {
+    ) -> std::io::Result<super::Drained> {
         got.clear();
         let mut iovs: Vec<[IoSliceMut<'_>; 1]> =
             slots.iter_mut().map(|s| [IoSliceMut::new(s)]).collect();
@@ -446,7 +468,11 @@ mod mmsg {
                 arrived,
             });
         }
-        Ok(())
+        Ok(if got.len() < slots.len() {
+            super::Drained::Yes
+        } else {
+            super::Drained::Unknown
+        })
     }
 }
 
@@ -464,7 +490,7 @@ mod mmsg {
         slots: &mut [Vec<u8>],
         got: &mut Vec<super::Received>,
         _stamps: bool,
-    ) -> std::io::Result<()> {
+    ) -> std::io::Result<super::Drained> {
         got.clear();
         let (len, from) = sock.try_recv_from(&mut slots[0])?;
         got.push(super::Received {
@@ -472,116 +498,9 @@ mod mmsg {
             from,
             arrived: None,
         });
-        Ok(())
+        Ok(super::Drained::Unknown)
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A hundred `udpout` peers on one shared socket: every datagram each sends arrives once,
-    /// on the link of its sender, and a batch sent to all reaches each peer.
-    #[tokio::test]
-    async fn shared_socket_demultiplexes_by_source_and_loses_nothing() {
-        let n = 100;
-        let peers: Vec<std::net::UdpSocket> = (0..n)
-            .map(|_| std::net::UdpSocket::bind("127.0.0.1:0").unwrap())
-            .collect();
-        let endpoints: Vec<Endpoint> = peers
-            .iter()
-            .map(|p| Endpoint::UdpOut(p.local_addr().unwrap()))
-            .collect();
-        let sockets = Sockets::bind(&endpoints, true).await.unwrap();
-        assert_eq!(sockets.socks.len(), 1);
-        let clock = Clock::Wall {
-            start: Instant::now(),
-        };
-        let (mut rx, readers) = sockets.spawn_readers(&clock);
-        let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
-        let rounds = 20;
-        for r in 0..rounds {
-            for (i, p) in peers.iter().enumerate() {
-                p.send_to(&[i as u8, r as u8], ours).unwrap();
-            }
-        }
-        let mut seen = vec![0usize; n];
-        for _ in 0..n * rounds {
-            let d = rx.recv().await.unwrap();
-            assert_eq!(d.bytes[0] as usize, d.link, "{d:?}");
-            seen[d.link] += 1;
-        }
-        assert!(seen.iter().all(|&c| c == rounds), "{seen:?}");
-        // A datagram longer than a slot arrives cut, on its sender's link, and nothing stalls.
-        peers[7].send_to(&[7u8; SLOT + 1000], ours).unwrap();
-        peers[8].send_to(&[8u8; 3], ours).unwrap();
-        let d = rx.recv().await.unwrap();
-        assert_eq!((d.link, d.bytes.len()), (7, SLOT));
-        let d = rx.recv().await.unwrap();
-        assert_eq!((d.link, d.bytes.len()), (8, 3));
-        for r in readers {
-            r.abort();
-        }
-        let batch: Vec<Outgoing> = (0..n)
-            .map(|i| Outgoing {
-                link: i,
-                to: peers[i].local_addr().unwrap(),
-                bytes: vec![i as u8; 40],
-            })
-            .collect();
-        assert_eq!(sockets.send(&batch).await, n as u64);
-        let mut buf = [0u8; 64];
-        for (i, p) in peers.iter().enumerate() {
-            let (len, from) = p.recv_from(&mut buf).unwrap();
-            assert_eq!((len, buf[0] as usize, from), (40, i, ours));
-        }
-    }
-
-    /// A datagram's latency starts at its arrival, as the kernel stamped it, not when the
-    /// reader took it in: one that waited in the socket before any reader ran carries an
-    /// instant from before the readers started. Without stamps it carries its reading.
-    ///
-    /// The kernel turns stamping on for the whole system with deferred work the first time a
-    /// socket asks, and stamps at reading until then; so the stamped case may take a few
-    /// attempts on a machine where no socket asked before.
-    #[cfg(target_os = "linux")]
-    #[tokio::test]
-    async fn a_datagram_carries_its_kernel_arrival_time() {
-        /// (when the datagram says it arrived, an instant after it was sent and before the
-        /// readers started)
-        async fn one(stamp: bool) -> (Instant, Instant) {
-            let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-            let sockets = Sockets::bind(&[Endpoint::UdpOut(peer.local_addr().unwrap())], stamp)
-                .await
-                .unwrap();
-            let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
-            peer.send_to(&[1, 2, 3], ours).unwrap();
-            std::thread::sleep(Duration::from_millis(20));
-            let before_readers = Instant::now();
-            let clock = Clock::Wall {
-                start: Instant::now(),
-            };
-            let (mut rx, readers) = sockets.spawn_readers(&clock);
-            let d = rx.recv().await.unwrap();
-            assert_eq!(d.bytes, [1, 2, 3]);
-            for r in readers {
-                r.abort();
-            }
-            (d.at, before_readers)
-        }
-        let (at, before) = one(false).await;
-        assert!(at >= before, "unstamped, yet {at:?} before {before:?}");
-        let mut attempts = 0;
-        loop {
-            attempts += 1;
-            let (at, before) = one(true).await;
-            if at < before {
-                break;
-            }
-            assert!(
-                attempts < 100,
-                "never stamped at arrival: {at:?} after {before:?}"
-            );
-        }
-    }
-}
+mod tests;

@@ -8,7 +8,9 @@
 //!   telemetry (see `docs/sitl.md`), with a wall-clock timeout;
 //! - turns: exact lock-step with one in-process client ([`crate::turns`]).
 
-pub use crate::config::{PortMap, RemotePlan, SimConfig, SimError, TimeMode, VehiclePorts};
+pub use crate::config::{
+    PortMap, RemotePlan, SimConfig, SimError, StreamPhases, TimeMode, VehiclePorts,
+};
 use crate::faults::FaultSpec;
 use crate::fleet::{Fleet, Route, Summary};
 use crate::turns::Turns;

@@ -153,6 +153,11 @@ pub struct VehicleConfig {
     pub offboard_loss_timeout: Duration,
     /// ArduPilot GUID_TIMEOUT: a velocity target older than this stops the vehicle.
     pub guided_timeout: Duration,
+    /// Where this vehicle's stream schedule sits: every stream runs on the multiples of its
+    /// interval shifted by this much. Independent autopilots booted at unrelated instants,
+    /// so one's telemetry does not come at the same instant as another's; zero puts every
+    /// vehicle of a fleet on one grid.
+    pub stream_phase: Duration,
 }
 
 impl VehicleConfig {
@@ -174,6 +179,7 @@ impl VehicleConfig {
             },
             offboard_loss_timeout: Duration::from_secs(1),
             guided_timeout: Duration::from_secs(3),
+            stream_phase: Duration::ZERO,
         }
     }
 }
@@ -296,7 +302,12 @@ impl Vehicle {
                 Stream::LocalPositionNed => prof.first_local_position,
                 _ => Duration::ZERO,
             };
-            streams[k] = (s.default_interval(cfg.flavour), first);
+            let iv = s.default_interval(cfg.flavour);
+            // The vehicle's phase, within one interval: a shift, not a later boot.
+            let shift = iv.map_or(Duration::ZERO, |iv| {
+                Duration::from_nanos((cfg.stream_phase.as_nanos() % iv.as_nanos().max(1)) as u64)
+            });
+            streams[k] = (iv, first + shift);
         }
         Self {
             mode: match cfg.flavour {

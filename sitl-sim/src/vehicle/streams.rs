@@ -145,7 +145,10 @@ impl Vehicle {
             Some(Duration::from_micros(us as u64).max(self.cfg.physics_dt))
         };
         let k = s as usize;
-        self.streams[k] = (iv, iv.map_or(now, |iv| on_grid(now, iv)));
+        self.streams[k] = (
+            iv,
+            iv.map_or(now, |iv| on_grid(now, iv, self.cfg.stream_phase)),
+        );
         MAV_RESULT_ACCEPTED
     }
 
@@ -192,16 +195,22 @@ impl Vehicle {
         };
         for s in group {
             let iv = iv.map(|d| d.max(self.cfg.physics_dt));
-            self.streams[*s as usize] = (iv, iv.map_or(now, |iv| on_grid(now, iv)));
+            self.streams[*s as usize] = (
+                iv,
+                iv.map_or(now, |iv| on_grid(now, iv, self.cfg.stream_phase)),
+            );
         }
     }
 }
 
-/// The first multiple of `iv` since boot at or after `now`. Streams restarted by a request
-/// stay on a grid shared by every vehicle of the fleet, so in lock-step all vehicles sample
-/// at the same instants and a client sees the whole formation at once.
-fn on_grid(now: Duration, iv: Duration) -> Duration {
+/// The first instant at or after `now` on the grid of `iv` shifted by `phase`. Streams
+/// restarted by a request keep the vehicle's phase, as an autopilot keeps its own schedule:
+/// with phase zero every vehicle of the fleet shares one grid, so in lock-step all vehicles
+/// sample at the same instants and a client sees the whole formation at once.
+fn on_grid(now: Duration, iv: Duration, phase: Duration) -> Duration {
     let iv_ns = iv.as_nanos().max(1);
-    let k = now.as_nanos().div_ceil(iv_ns);
-    Duration::from_nanos(u64::try_from(k * iv_ns).unwrap_or(u64::MAX))
+    let phase_ns = phase.as_nanos() % iv_ns;
+    // The grid point k iv + phase at or after now (k = 0 when now is before the phase).
+    let k = now.as_nanos().saturating_sub(phase_ns).div_ceil(iv_ns);
+    Duration::from_nanos(u64::try_from(k * iv_ns + phase_ns).unwrap_or(u64::MAX))
 }

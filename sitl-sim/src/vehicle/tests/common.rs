@@ -273,3 +273,54 @@ fn power_off_in_flight_falls_to_the_ground() {
     let sn = r.v.snapshot();
     assert!(sn.on_ground && !sn.armed, "{sn:?}");
 }
+
+/// A vehicle's streams run on its own phase, before a rate request and after it, as an
+/// autopilot keeps its own schedule; phase zero is the fleet's shared grid.
+#[test]
+fn streams_keep_the_vehicles_phase() {
+    let lpn_offsets = |phase: Duration| {
+        let mut cfg = VehicleConfig::new(Flavour::Px4, 1);
+        cfg.stream_phase = phase;
+        let mut r = Rig::with(cfg);
+        r.gcs_heartbeat();
+        r.run_to(s(1.0));
+        let default_rate: Vec<Duration> = r
+            .out
+            .iter()
+            .filter(|(_, m)| is_lpn(m))
+            .map(|(t, _)| *t)
+            .collect();
+        r.out.clear();
+        // Asked for 50 Hz at an instant off every grid.
+        r.run_to(s(1.0123));
+        assert_eq!(
+            r.interval(Stream::LocalPositionNed.msg_id(), 50.0),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        r.out.clear();
+        r.run_to(s(2.0));
+        let at_50hz: Vec<u128> = r
+            .out
+            .iter()
+            .filter(|(_, m)| is_lpn(m))
+            .map(|(t, _)| t.as_micros() % 20_000)
+            .collect();
+        (default_rate, at_50hz)
+    };
+    let (aligned, aligned_50) = lpn_offsets(Duration::ZERO);
+    let (shifted, shifted_50) = lpn_offsets(Duration::from_micros(1_234_567));
+    assert!(aligned.len() > 10 && aligned_50.len() > 40);
+    assert!(aligned_50.iter().all(|&us| us == 0), "{aligned_50:?}");
+    // 1 234 567 us is 14 567 us into a 20 ms period.
+    assert!(shifted_50.iter().all(|&us| us == 14_567), "{shifted_50:?}");
+    // Before the request, the default 30 Hz schedule is shifted by the phase within one
+    // interval, not delayed by all of it.
+    let iv = Stream::LocalPositionNed
+        .default_interval(Flavour::Px4)
+        .unwrap();
+    let shift = Duration::from_nanos((1_234_567_000u128 % iv.as_nanos()) as u64);
+    assert_eq!(shifted[0], aligned[0] + shift);
+    for (a, b) in aligned.iter().zip(&shifted) {
+        assert_eq!(*b, *a + shift);
+    }
+}
