@@ -189,6 +189,23 @@ impl Autopilots {
         signal(self.instances[i].pid, "KILL");
     }
 
+    /// The first line where an autopilot reports a fault of its own simulation: a sensor that
+    /// stopped delivering (PX4 `[sensors] ... TIMEOUT`), or the position controller's blind
+    /// land, which PX4 chooses only when its own velocity estimate is gone (invalid set-points
+    /// with a valid estimate make it stop and wait instead). On a loaded 2-core machine PX4's
+    /// real-time simulation can starve so; a flight then tests the machine, not the companion.
+    pub fn own_fault(&self) -> Option<String> {
+        self.instances.iter().find_map(|i| {
+            i.console()
+                .lines()
+                .find(|l| {
+                    (l.contains("[sensors]") && l.contains("TIMEOUT"))
+                        || l.contains("Failsafe: blind land")
+                })
+                .map(|l| format!("{}: {}", i.workdir.display(), l.trim()))
+        })
+    }
+
     /// The consoles of every instance, for a failure message.
     pub fn consoles(&self) -> String {
         self.instances

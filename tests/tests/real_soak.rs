@@ -28,22 +28,42 @@ fn soak(out: &Path, extra: &[&str]) -> std::process::Output {
         .expect("run companion")
 }
 
+/// How many times the soak is flown when an autopilot's own simulation fails under it.
+const ATTEMPTS: usize = 2;
+
 #[test]
 fn px4_soak_turns_safely_and_keeps_its_streams() {
-    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
-        return;
-    };
     let dir = std::env::temp_dir().join(format!("vshape-real-soak-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let o = soak(&dir.join("real"), &[]);
-    let text = format!(
-        "{}{}\n{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr),
-        ap.consoles()
-    );
-    eprintln!("{}", String::from_utf8_lossy(&o.stdout));
-    drop(ap);
+    let mut attempt = 0;
+    let (o, text) = loop {
+        attempt += 1;
+        let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+            return;
+        };
+        let _ = std::fs::remove_dir_all(&dir);
+        let o = soak(&dir.join("real"), &[]);
+        let text = format!(
+            "{}{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+            ap.consoles()
+        );
+        eprintln!("{}", String::from_utf8_lossy(&o.stdout));
+        let fault = ap.own_fault();
+        drop(ap);
+        let safe = std::fs::read_to_string(dir.join("real/summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .is_some_and(|v| v["safe"] == true);
+        // An unsafe flight under a starved autopilot simulation says nothing of the
+        // companion: fly again, once.
+        match fault {
+            Some(f) if !safe && attempt < ATTEMPTS => {
+                eprintln!("attempt {attempt}: the autopilot failed on its own ({f}); flying again");
+            }
+            _ => break (o, text),
+        }
+    };
     let summary = json(&dir.join("real/summary.json"));
     let timing = json(&dir.join("real/timing.json"));
     let v = &timing["verdict"];
