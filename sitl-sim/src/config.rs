@@ -238,7 +238,7 @@ impl SimConfig {
                 *slot = f.clone();
             }
         }
-        let phases = self.stream_phases(n);
+        let phases = self.vehicle_phases(n);
         let vehicles = self
             .origins
             .iter()
@@ -269,7 +269,7 @@ impl SimConfig {
 
     /// Each of `n` vehicles' stream phase: drawn from the seed in real time with independent
     /// phases, else zero.
-    fn stream_phases(&self, n: usize) -> Vec<Duration> {
+    fn vehicle_phases(&self, n: usize) -> Vec<Duration> {
         use rand::{Rng, SeedableRng};
         let independent = self.stream_phases == StreamPhases::Independent
             && matches!(self.time, TimeMode::RealTime { .. });

@@ -284,6 +284,8 @@ impl Reader {
         out: &mut Vec<Datagram>,
     ) -> std::io::Result<()> {
         let (slots, got, stamp) = (&mut self.slots, &mut self.got, self.stamp);
+        // Emptied here, not in `mmsg::recv`: a socket that is not ready never reaches the read,
+        // and the last batch must not be taken again.
         got.clear();
         let r = sock.try_io(tokio::io::Interest::READABLE, || {
             // A read that proved the socket empty clears its readiness at once, its datagrams
@@ -420,15 +422,14 @@ mod mmsg {
         Ok(r.count())
     }
 
-    /// Receives what is queued, up to a datagram per slot, into `got`; with `stamps`, room
-    /// for each datagram's arrival stamp.
+    /// Receives what is queued, up to a datagram per slot, into `got` (which the caller has
+    /// emptied); with `stamps`, room for each datagram's arrival stamp.
     pub fn recv(
         sock: &impl AsRawFd,
         slots: &mut [Vec<u8>],
         got: &mut Vec<super::Received>,
         stamps: bool,
     ) -> std::io::Result<super::Drained> {
-        got.clear();
         let mut iovs: Vec<[IoSliceMut<'_>; 1]> =
             slots.iter_mut().map(|s| [IoSliceMut::new(s)]).collect();
         let mut headers = MultiHeaders::<SockaddrStorage>::preallocate(
@@ -491,7 +492,6 @@ mod mmsg {
         got: &mut Vec<super::Received>,
         _stamps: bool,
     ) -> std::io::Result<super::Drained> {
-        got.clear();
         let (len, from) = sock.try_recv_from(&mut slots[0])?;
         got.push(super::Received {
             len,

@@ -305,7 +305,7 @@ impl Vehicle {
             let iv = s.default_interval(cfg.flavour);
             // The vehicle's phase, within one interval: a shift, not a later boot.
             let shift = iv.map_or(Duration::ZERO, |iv| {
-                Duration::from_nanos((cfg.stream_phase.as_nanos() % iv.as_nanos().max(1)) as u64)
+                streams::phase_within(cfg.stream_phase, iv)
             });
             streams[k] = (iv, first + shift);
         }

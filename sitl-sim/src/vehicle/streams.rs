@@ -145,10 +145,7 @@ impl Vehicle {
             Some(Duration::from_micros(us as u64).max(self.cfg.physics_dt))
         };
         let k = s as usize;
-        self.streams[k] = (
-            iv,
-            iv.map_or(now, |iv| on_grid(now, iv, self.cfg.stream_phase)),
-        );
+        self.streams[k] = self.restarted(now, iv);
         MAV_RESULT_ACCEPTED
     }
 
@@ -195,12 +192,23 @@ impl Vehicle {
         };
         for s in group {
             let iv = iv.map(|d| d.max(self.cfg.physics_dt));
-            self.streams[*s as usize] = (
-                iv,
-                iv.map_or(now, |iv| on_grid(now, iv, self.cfg.stream_phase)),
-            );
+            self.streams[*s as usize] = self.restarted(now, iv);
         }
     }
+
+    /// A stream's slot restarted at `now` with interval `iv` (`None`: off): its next send on
+    /// the vehicle's own grid.
+    fn restarted(&self, now: Duration, iv: Option<Duration>) -> (Option<Duration>, Duration) {
+        (
+            iv,
+            iv.map_or(now, |iv| on_grid(now, iv, self.cfg.stream_phase)),
+        )
+    }
+}
+
+/// `phase` within one period of `iv`: where in each period the vehicle's slots fall.
+pub(super) fn phase_within(phase: Duration, iv: Duration) -> Duration {
+    Duration::from_nanos((phase.as_nanos() % iv.as_nanos().max(1)) as u64)
 }
 
 /// The first instant at or after `now` on the grid of `iv` shifted by `phase`. Streams
@@ -209,7 +217,7 @@ impl Vehicle {
 /// sample at the same instants and a client sees the whole formation at once.
 fn on_grid(now: Duration, iv: Duration, phase: Duration) -> Duration {
     let iv_ns = iv.as_nanos().max(1);
-    let phase_ns = phase.as_nanos() % iv_ns;
+    let phase_ns = phase_within(phase, iv).as_nanos();
     // The grid point k iv + phase at or after now (k = 0 when now is before the phase).
     let k = now.as_nanos().saturating_sub(phase_ns).div_ceil(iv_ns);
     Duration::from_nanos(u64::try_from(k * iv_ns + phase_ns).unwrap_or(u64::MAX))
