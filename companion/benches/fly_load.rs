@@ -7,6 +7,8 @@
 //! FLY_LOAD_QUIET=1 the real-time flight with the unread streams off, FLY_LOAD_KEEP=1 keeps its
 //! run directory).
 
+mod cpu_floor;
+
 use companion::fly::{FlyOptions, SitlOptions, fly};
 use proto::Scenario;
 use proto::autopilot::Flavour;
@@ -15,11 +17,47 @@ use sitl_sim::{Sim, SimConfig, StreamPhases, TimeMode};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// CPU time (user + system) of the calling thread.
-fn thread_cpu() -> Duration {
-    let (user, system) =
-        companion::timing::log::thread_cpu_seconds().expect("/proc/thread-self/stat");
-    Duration::from_secs_f64(user + system)
+/// CPU time of the calling thread so far, in user space and in the kernel (seconds).
+#[derive(Clone, Copy)]
+struct Cpu {
+    user: f64,
+    system: f64,
+}
+
+impl Cpu {
+    fn now() -> Self {
+        let (user, system) =
+            companion::timing::log::thread_cpu_seconds().expect("/proc/thread-self/stat");
+        Self { user, system }
+    }
+
+    /// The CPU spent since `earlier`.
+    fn since(self, earlier: Cpu) -> Cpu {
+        Cpu {
+            user: self.user - earlier.user,
+            system: self.system - earlier.system,
+        }
+    }
+
+    fn total(self) -> f64 {
+        self.user + self.system
+    }
+
+    /// Percent of one core over `wall`.
+    fn percent(self, wall: Duration) -> f64 {
+        100.0 * self.total() / wall.as_secs_f64()
+    }
+
+    /// "x % of one core (user y %, kernel z %)" over `wall`.
+    fn share(self, wall: Duration) -> String {
+        let w = wall.as_secs_f64();
+        format!(
+            "{:.1} % of one core (user {:.1} %, kernel {:.1} %)",
+            self.percent(wall),
+            100.0 * self.user / w,
+            100.0 * self.system / w
+        )
+    }
 }
 
 fn percentile(mut xs: Vec<f64>, q: f64) -> f64 {
@@ -82,44 +120,8 @@ fn load_100(root: &Path, seconds: f64) {
     let sc0 = Scenario::from_file(file.clone(), Path::new("load-100.toml")).unwrap();
     let origins = sc0.start_positions(1).unwrap();
 
-    // The SITL on its own thread and runtime.
-    let (tx, rx) = std::sync::mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sitl = std::thread::Builder::new()
-        .name("sitl".into())
-        .spawn({
-            let origins = origins.clone();
-            move || {
-                let rt = tokio::runtime::Builder::new_current_thread()
-                    .enable_all()
-                    .build()
-                    .unwrap();
-                rt.block_on(async move {
-                    let mut cfg = SimConfig::loopback(Flavour::Px4, n);
-                    cfg.origins = origins;
-                    cfg.time = TimeMode::RealTime { speedup: 1.0 };
-                    cfg.boot_delay = Some(Duration::from_secs(2));
-                    if std::env::var("FLY_LOAD_SHARED").is_ok_and(|v| v == "1") {
-                        cfg.shared_port = Some(0);
-                    }
-                    if std::env::var("FLY_LOAD_ALIGNED").is_ok_and(|v| v == "1") {
-                        cfg.stream_phases = StreamPhases::Aligned;
-                    }
-                    let h = Sim::spawn(cfg).await.unwrap();
-                    let ports: Vec<String> = h
-                        .ports()
-                        .vehicles
-                        .iter()
-                        .map(|v| format!("udpout:{}", v.local))
-                        .collect();
-                    tx.send(ports).unwrap();
-                    let _ = stop_rx.await;
-                    h.stop().await
-                })
-            }
-        })
-        .unwrap();
-    let ports = rx.recv().unwrap();
+    let fleet = Fleet::start(n, &origins);
+    let ports: Vec<String> = fleet.ports.iter().map(|a| format!("udpout:{a}")).collect();
     file.vehicles = ports
         .iter()
         .enumerate()
@@ -136,13 +138,13 @@ fn load_100(root: &Path, seconds: f64) {
         .enable_all()
         .build()
         .unwrap();
-    let (cpu0, wall0) = (thread_cpu(), Instant::now());
-    let mut fo = FlyOptions::new(sc, 1, out.clone());
-    fo.quiet_streams = std::env::var("FLY_LOAD_QUIET").ok().map(|v| v == "1");
+    let (cpu0, wall0) = (Cpu::now(), Instant::now());
+    let mut fo = FlyOptions::new(sc.clone(), 1, out.clone());
+    let quiet = std::env::var("FLY_LOAD_QUIET").is_ok_and(|v| v == "1");
+    fo.quiet_streams = Some(quiet);
     let r = rt.block_on(fly(fo)).unwrap();
-    let (cpu, wall) = (thread_cpu() - cpu0, wall0.elapsed());
-    let _ = stop_tx.send(());
-    let sitl_summary = sitl.join().unwrap();
+    let (cpu, wall) = (Cpu::now().since(cpu0), wall0.elapsed());
+    let sitl_summary = fleet.stop();
     let timing: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
     let vs = timing["vehicles"].as_array().unwrap();
@@ -157,9 +159,9 @@ fn load_100(root: &Path, seconds: f64) {
         wall, r.summary.steps, r.outcome
     );
     println!(
-        "  companion CPU: {:.1} % of one core ({:.2} s CPU over {:.2} s wall, start-up included)",
-        100.0 * cpu.as_secs_f64() / wall.as_secs_f64(),
-        cpu.as_secs_f64(),
+        "  companion CPU: {} ({:.2} s CPU over {:.2} s wall, start-up included)",
+        cpu.share(wall),
+        cpu.total(),
         wall.as_secs_f64()
     );
     println!(
@@ -217,6 +219,77 @@ fn load_100(root: &Path, seconds: f64) {
             median / median_floor,
             worst / worst_floor
         );
+    }
+    // The CPU floor: a fresh fleet, the same streams asked for, answered by a client that
+    // does nothing else, for the formation flight's duration.
+    let fleet = Fleet::start(n, &origins);
+    let quiet: &[u32] = if quiet {
+        &companion::fly::spec::QUIET_STREAMS
+    } else {
+        &[]
+    };
+    let interval_us = (sc.run.dt * 1e6) as f32;
+    let floor = cpu_floor::respond(&fleet.ports, interval_us, quiet, seconds);
+    fleet.stop();
+    println!(
+        "  CPU floor, a client that only answers each LOCAL_POSITION_NED with a set-point ({} datagrams in, {} set-points out in {:.1} s): {}; companion CPU / floor: {:.2}x",
+        floor.received,
+        floor.answered,
+        floor.wall.as_secs_f64(),
+        floor.cpu.share(floor.wall),
+        cpu.percent(wall) / floor.cpu.percent(floor.wall)
+    );
+}
+
+/// A simulated PX4 fleet of `n` vehicles at `origins` in real time, a port each (or one
+/// shared port with FLY_LOAD_SHARED=1), on its own thread and runtime.
+struct Fleet {
+    ports: Vec<std::net::SocketAddr>,
+    stop: tokio::sync::oneshot::Sender<()>,
+    thread: std::thread::JoinHandle<sitl_sim::Summary>,
+}
+
+impl Fleet {
+    fn start(n: usize, origins: &[proto::Vec2]) -> Self {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let origins = origins.to_vec();
+        let thread = std::thread::Builder::new()
+            .name("sitl".into())
+            .spawn(move || {
+                let rt = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap();
+                rt.block_on(async move {
+                    let mut cfg = SimConfig::loopback(Flavour::Px4, n);
+                    cfg.origins = origins;
+                    cfg.time = TimeMode::RealTime { speedup: 1.0 };
+                    cfg.boot_delay = Some(Duration::from_secs(2));
+                    if std::env::var("FLY_LOAD_SHARED").is_ok_and(|v| v == "1") {
+                        cfg.shared_port = Some(0);
+                    }
+                    if std::env::var("FLY_LOAD_ALIGNED").is_ok_and(|v| v == "1") {
+                        cfg.stream_phases = StreamPhases::Aligned;
+                    }
+                    let h = Sim::spawn(cfg).await.unwrap();
+                    tx.send(h.ports().vehicles.iter().map(|v| v.local).collect())
+                        .unwrap();
+                    let _ = stop_rx.await;
+                    h.stop().await
+                })
+            })
+            .unwrap();
+        Self {
+            ports: rx.recv().unwrap(),
+            stop,
+            thread,
+        }
+    }
+
+    fn stop(self) -> sitl_sim::Summary {
+        let _ = self.stop.send(());
+        self.thread.join().unwrap()
     }
 }
 

@@ -63,19 +63,20 @@ pub fn obstacle(b: &Boundary, k_o: f64, r_s: f64, gate: Gate, guard: Option<f64>
 
 /// Collision avoidance between cross-wing UAVs `i` and `j` (eq. 8), pushing `i` away from `j`.
 ///
-/// `p_ij = p_i - p_j`; `fallback` is the direction used when the two coincide. With a guard,
+/// `p_ij = p_i - p_j` and `dist = |p_ij|` (which the caller has for its range gate);
+/// `fallback` is the direction used when the two coincide. With a guard,
 /// `|p_ij| - r_a` is clamped to it, so the term stays repulsive inside r_a instead of turning
 /// attractive as the published formula does.
 #[inline]
 pub fn collision(
     p_ij: Vec2,
+    dist: f64,
     fallback: Vec2,
     r_a: f64,
     k_c: f64,
     beta_c: f64,
     guard: Option<f64>,
 ) -> Vec2 {
-    let dist = p_ij.norm();
     let mut delta = dist - r_a;
     if let Some(eps) = guard {
         delta = delta.max(eps);
@@ -207,20 +208,20 @@ mod tests {
     fn collision_by_hand() {
         // |p_ij| = 1, r_a = 0.3: 0.12 * exp(-2.5 * 0.7) / 0.7 along +x.
         let expect = 0.12 * (-2.5f64 * 0.7).exp() / 0.7;
-        let u = collision(v2(1.0, 0.0), v2(0.0, 1.0), 0.3, 0.12, 2.5, None);
+        let u = collision(v2(1.0, 0.0), 1.0, v2(0.0, 1.0), 0.3, 0.12, 2.5, None);
         assert!(close(u, v2(expect, 0.0)));
     }
 
     #[test]
     fn collision_inside_alert_radius() {
         // |p_ij| = 0.2 < r_a: the published term attracts, the guarded one repels.
-        let raw = collision(v2(0.2, 0.0), v2(0.0, 1.0), 0.3, 0.12, 2.5, None);
+        let raw = collision(v2(0.2, 0.0), 0.2, v2(0.0, 1.0), 0.3, 0.12, 2.5, None);
         assert!(raw.x < 0.0);
-        let guarded = collision(v2(0.2, 0.0), v2(0.0, 1.0), 0.3, 0.12, 2.5, Some(0.01));
+        let guarded = collision(v2(0.2, 0.0), 0.2, v2(0.0, 1.0), 0.3, 0.12, 2.5, Some(0.01));
         let expect = 0.12 * (-2.5f64 * 0.01).exp() / 0.01;
         assert!(close(guarded, v2(expect, 0.0)));
         // Coincident: the fallback direction.
-        let c = collision(v2(0.0, 0.0), v2(0.0, 1.0), 0.3, 0.12, 2.5, Some(0.01));
+        let c = collision(v2(0.0, 0.0), 0.0, v2(0.0, 1.0), 0.3, 0.12, 2.5, Some(0.01));
         assert!(c.x == 0.0 && c.y > 0.0);
     }
 

@@ -7,6 +7,7 @@ use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
 use crate::vshape::{WingBearings, leader_index};
 use crate::world::World;
+use arrayvec::ArrayVec;
 
 /// What the controller knows of one UAV.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -170,6 +171,9 @@ impl FormationFrame {
     }
 }
 
+/// Collision terms queued before they are added (a UAV's cross-wing neighbours in range).
+const COLLISION_QUEUE: usize = 16;
+
 /// Up to this many UAVs, neighbours come from a double loop rather than the grid.
 const GRID_MIN_UAVS: usize = 32;
 
@@ -299,27 +303,47 @@ impl Controller {
         }
 
         let gated = prof.reconfiguration_range == ReconfigurationRange::Sensing;
+        // The collision terms call `exp`, which clobbers every vector register: queued and
+        // added after the loop, in candidate order (each sum keeps its order, so the bits
+        // are those of one loop), the loop keeps its sums in registers.
+        let mut queued: ArrayVec<(usize, Vec2, f64), COLLISION_QUEUE> = ArrayVec::new();
+        let add_collisions = |queued: &mut ArrayVec<(usize, Vec2, f64), COLLISION_QUEUE>,
+                              sum: &mut Vec2| {
+            for &(j, p_ij, dist) in queued.iter() {
+                let fallback = if dist > TINY {
+                    Vec2::zeros()
+                } else {
+                    pair_fallback(i, j)
+                };
+                *sum += behaviour::collision(p_ij, dist, fallback, p.r_a, g.k_c, g.beta_c, guard);
+            }
+            queued.clear();
+        };
         for j in candidates {
             let p_ij = p_i - states[j].p;
             let dist = p_ij.norm();
             let in_range = prof.gate.admits(dist, p.r_s);
-            // Only coincident UAVs need the fallback direction (and its trigonometry).
-            let fallback = if dist > TINY {
-                Vec2::zeros()
-            } else {
-                pair_fallback(i, j)
-            };
             if prof.wing_rule.same_wing(i, j, frame.leader) {
                 if in_range || !gated {
+                    // Only coincident UAVs need the fallback direction (and its trigonometry).
+                    let fallback = if dist > TINY {
+                        Vec2::zeros()
+                    } else {
+                        pair_fallback(i, j)
+                    };
                     let d_ij = p.d * i.abs_diff(j) as f64;
                     t.reconfiguration += behaviour::reconfiguration(
                         p_ij, fallback, d_ij, p.r_a, g.k_r, g.beta_r, guard,
                     );
                 }
             } else if in_range {
-                t.collision += behaviour::collision(p_ij, fallback, p.r_a, g.k_c, g.beta_c, guard);
+                if queued.is_full() {
+                    add_collisions(&mut queued, &mut t.collision);
+                }
+                queued.push((j, p_ij, dist));
             }
         }
+        add_collisions(&mut queued, &mut t.collision);
 
         let k_o = g.k_o * prof.obstacle_gain_factor;
         world.for_each_sensed(p_i, p.r_s, prof.gate, |b| {

@@ -42,13 +42,23 @@ pub fn direction_or(v: Vec2, fallback: Vec2) -> Vec2 {
 /// (the magnitude's and the direction's two): roots and divisions share one unit, which the
 /// behaviour stack keeps busy. The result differs from the term computed in that order only
 /// in its last bits.
+///
+/// The fallback is out of line and cold: otherwise the compiler selects between the two
+/// cases with masks, paying both on every term for a case that arises only for coincident
+/// UAVs.
 #[inline]
 pub fn along(v: Vec2, n: f64, magnitude_num: f64, magnitude_den: f64, fallback: Vec2) -> Vec2 {
     if n > TINY && n.is_finite() {
         v * (magnitude_num / (magnitude_den * n))
     } else {
-        fallback * (magnitude_num / magnitude_den)
+        along_fallback(fallback, magnitude_num, magnitude_den)
     }
+}
+
+#[cold]
+#[inline(never)]
+fn along_fallback(fallback: Vec2, magnitude_num: f64, magnitude_den: f64) -> Vec2 {
+    fallback * (magnitude_num / magnitude_den)
 }
 
 /// Deterministic, antisymmetric direction that separates two coincident UAVs `i` and `j`:
