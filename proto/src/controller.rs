@@ -7,7 +7,6 @@ use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
 use crate::vshape::{WingBearings, leader_index};
 use crate::world::World;
-use arrayvec::ArrayVec;
 
 /// What the controller knows of one UAV.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -171,16 +170,8 @@ impl FormationFrame {
     }
 }
 
-/// Collision terms queued before they are added (a UAV's cross-wing neighbours in range).
-const COLLISION_QUEUE: usize = 16;
-
 /// Up to this many UAVs, neighbours come from a double loop rather than the grid.
 const GRID_MIN_UAVS: usize = 32;
-
-/// Every slot but `i`, ascending: the candidates of a brute-force neighbour search.
-fn all_others(i: usize, n: usize) -> impl Iterator<Item = usize> {
-    (0..n).filter(move |&j| j != i)
-}
 
 /// The behaviour stack with its reusable scratch space.
 #[derive(Clone, Debug)]
@@ -239,16 +230,21 @@ impl Controller {
                     self.params.profile.gate,
                     &mut nb,
                 );
-                out.push(self.command_from(i, states, &frame, world, goal, nb.iter().copied()));
-            } else {
+                let rule = self.params.profile.wing_rule;
+                let same = |j: &usize| rule.same_wing(i, *j, frame.leader);
                 out.push(self.command_from(
                     i,
                     states,
                     &frame,
                     world,
                     goal,
-                    all_others(i, states.len()),
+                    (
+                        nb.iter().copied().filter(same),
+                        nb.iter().copied().filter(|j| !same(j)),
+                    ),
                 ));
+            } else {
+                out.push(self.command_in(i, states, &frame, world, goal));
             }
         }
         self.neighbours = nb;
@@ -275,10 +271,23 @@ impl Controller {
         world: &World,
         goal: Vec2,
     ) -> Command {
-        self.command_from(i, states, frame, world, goal, all_others(i, states.len()))
+        let (same, cross) = self
+            .params
+            .profile
+            .wing_rule
+            .wings_of(i, frame.leader, states.len());
+        self.command_from(
+            i,
+            states,
+            frame,
+            world,
+            goal,
+            (same.filter(move |&j| j != i), cross),
+        )
     }
 
-    /// Command for UAV `i` given the candidate UAVs it may interact with. Range gates are
+    /// Command for UAV `i` given the candidate UAVs it may interact with, those of its wing
+    /// and the others (`WingRule::same_wing`), each in ascending order. Range gates are
     /// applied here, so passing every UAV is always correct.
     fn command_from(
         &self,
@@ -287,7 +296,7 @@ impl Controller {
         frame: &FormationFrame,
         world: &World,
         goal: Vec2,
-        candidates: impl Iterator<Item = usize>,
+        (same_wing, cross_wing): (impl Iterator<Item = usize>, impl Iterator<Item = usize>),
     ) -> Command {
         let p = &self.params;
         let prof = &p.profile;
@@ -302,48 +311,49 @@ impl Controller {
             t.formation = behaviour::formation(p_i, frame.desired(i, p), frame.u_l, g.k_f);
         }
 
+        // Same-wing pairs first, then cross-wing ones: each sum takes its terms in candidate
+        // order as one loop over both would, and the loop of reconfiguration terms has no
+        // call to `exp` (which clobbers every vector register) to keep its sum out of them.
         let gated = prof.reconfiguration_range == ReconfigurationRange::Sensing;
-        // The collision terms call `exp`, which clobbers every vector register: queued and
-        // added after the loop, in candidate order (each sum keeps its order, so the bits
-        // are those of one loop), the loop keeps its sums in registers.
-        let mut queued: ArrayVec<(usize, Vec2, f64), COLLISION_QUEUE> = ArrayVec::new();
-        let add_collisions = |queued: &mut ArrayVec<(usize, Vec2, f64), COLLISION_QUEUE>,
-                              sum: &mut Vec2| {
-            for &(j, p_ij, dist) in queued.iter() {
-                let fallback = if dist > TINY {
-                    Vec2::zeros()
-                } else {
-                    pair_fallback(i, j)
-                };
-                *sum += behaviour::collision(p_ij, dist, fallback, p.r_a, g.k_c, g.beta_c, guard);
+        // Only coincident UAVs need the fallback direction (and its trigonometry).
+        let fallback = |j: usize, dist: f64| {
+            if dist > TINY {
+                Vec2::zeros()
+            } else {
+                pair_fallback(i, j)
             }
-            queued.clear();
         };
-        for j in candidates {
+        for j in same_wing {
             let p_ij = p_i - states[j].p;
             let dist = p_ij.norm();
-            let in_range = prof.gate.admits(dist, p.r_s);
-            if prof.wing_rule.same_wing(i, j, frame.leader) {
-                if in_range || !gated {
-                    // Only coincident UAVs need the fallback direction (and its trigonometry).
-                    let fallback = if dist > TINY {
-                        Vec2::zeros()
-                    } else {
-                        pair_fallback(i, j)
-                    };
-                    let d_ij = p.d * i.abs_diff(j) as f64;
-                    t.reconfiguration += behaviour::reconfiguration(
-                        p_ij, fallback, d_ij, p.r_a, g.k_r, g.beta_r, guard,
-                    );
-                }
-            } else if in_range {
-                if queued.is_full() {
-                    add_collisions(&mut queued, &mut t.collision);
-                }
-                queued.push((j, p_ij, dist));
+            if !gated || prof.gate.admits(dist, p.r_s) {
+                let d_ij = p.d * i.abs_diff(j) as f64;
+                t.reconfiguration += behaviour::reconfiguration(
+                    p_ij,
+                    fallback(j, dist),
+                    d_ij,
+                    p.r_a,
+                    g.k_r,
+                    g.beta_r,
+                    guard,
+                );
             }
         }
-        add_collisions(&mut queued, &mut t.collision);
+        for j in cross_wing {
+            let p_ij = p_i - states[j].p;
+            let dist = p_ij.norm();
+            if prof.gate.admits(dist, p.r_s) {
+                t.collision += behaviour::collision(
+                    p_ij,
+                    dist,
+                    fallback(j, dist),
+                    p.r_a,
+                    g.k_c,
+                    g.beta_c,
+                    guard,
+                );
+            }
+        }
 
         let k_o = g.k_o * prof.obstacle_gain_factor;
         world.for_each_sensed(p_i, p.r_s, prof.gate, |b| {

@@ -2,6 +2,7 @@
 
 use crate::geom::{Vec2, unit_at};
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
 
 /// Slot of the leader among `n` UAVs, 0-based: the paper's l = ceil(n/2), 1-based.
 ///
@@ -88,6 +89,19 @@ impl WingRule {
             WingRule::Reference => (i <= leader && j <= leader) || (i > leader && j >= leader),
         }
     }
+
+    /// The slots `j` of a formation of `n` with `same_wing(i, j, leader)` (`i` itself among
+    /// them), and the others: under either rule both are runs of consecutive slots, so a
+    /// UAV's neighbours split by wing without asking the rule of each.
+    #[inline]
+    pub fn wings_of(self, i: usize, leader: usize, n: usize) -> (Range<usize>, Range<usize>) {
+        let (left, right) = (0..(leader + 1).min(n), leader.min(n)..n);
+        match self {
+            WingRule::Symmetric if i == leader => (0..n, n..n),
+            _ if i <= leader => (left, (leader + 1).min(n)..n),
+            _ => (right, 0..leader.min(n)),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -95,6 +109,23 @@ mod tests {
     use super::*;
     use crate::geom::v2;
     use std::f64::consts::PI;
+
+    #[test]
+    fn wings_are_the_runs_the_rule_gives() {
+        for rule in [WingRule::Symmetric, WingRule::Reference] {
+            for n in 1..12 {
+                let leader = leader_index(n);
+                for i in 0..n {
+                    let (same, cross) = rule.wings_of(i, leader, n);
+                    for j in 0..n {
+                        let want = rule.same_wing(i, j, leader);
+                        assert_eq!(same.contains(&j), want, "{rule:?} n {n} i {i} j {j}");
+                        assert_eq!(cross.contains(&j), !want, "{rule:?} n {n} i {i} j {j}");
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn leader_is_ceil_half() {
