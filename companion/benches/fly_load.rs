@@ -1,6 +1,7 @@
 //! The companion under load: 100 vehicles at 50 Hz against the bundled SITL on loopback, in
-//! real time, with the SITL on its own thread so the companion's CPU can be measured alone;
-//! and the lock-stepped narrow-passage flight of 5 vehicles.
+//! real time, with the SITL on its own thread so the companion's CPU can be measured alone,
+//! beside the floors of its latency and of its CPU (`cpu_floor`); and the lock-stepped
+//! narrow-passage flight of 5 vehicles.
 //!
 //! `cargo bench -p companion --bench fly_load` (FLY_LOAD_SECONDS, default 20, sets the real-time
 //! flight; FLY_LOAD_ONLY=narrow, scale or realtime runs one part, FLY_LOAD_N one scale,

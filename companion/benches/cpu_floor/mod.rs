@@ -32,8 +32,9 @@ fn header(seq: u8) -> MavHeader {
     }
 }
 
-/// The message ids of the MAVLink 2 frames packed in `datagram`, by their headers alone.
-fn message_ids(datagram: &[u8]) -> impl Iterator<Item = u32> + '_ {
+/// The (system id, message id) of each MAVLink 2 frame packed in `datagram`, by their
+/// headers alone.
+fn frame_ids(datagram: &[u8]) -> impl Iterator<Item = (u8, u32)> + '_ {
     let mut at = 0;
     std::iter::from_fn(move || {
         let f = datagram.get(at..)?;
@@ -42,7 +43,10 @@ fn message_ids(datagram: &[u8]) -> impl Iterator<Item = u32> + '_ {
         }
         let signed = f[2] & 0x01 != 0;
         at += 12 + f[1] as usize + if signed { 13 } else { 0 };
-        Some(u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16)
+        Some((
+            f[5],
+            u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16,
+        ))
     })
 }
 
@@ -55,6 +59,10 @@ pub fn respond(ports: &[SocketAddr], interval_us: f32, quiet: &[u32], seconds: f
     sock.set_read_timeout(Some(Duration::from_millis(100)))
         .unwrap();
     let beat = proto::wire::frame(header(0), &proto::autopilot::gcs_heartbeat());
+    // Vehicles behind one shared port hear one heartbeat.
+    let mut distinct = ports.to_vec();
+    distinct.sort();
+    distinct.dedup();
     for (i, &to) in ports.iter().enumerate() {
         let sys = proto::autopilot::system_id(i);
         sock.send_to(&beat, to).unwrap();
@@ -73,7 +81,7 @@ pub fn respond(ports: &[SocketAddr], interval_us: f32, quiet: &[u32], seconds: f
             ask(id, -1.0);
         }
     }
-    // Each vehicle's set-point, by the address it sends from.
+    // Each vehicle's set-point, by its system id (vehicles may share a port).
     let setpoint = |sys: u8| {
         proto::wire::frame(
             header(1),
@@ -97,10 +105,11 @@ pub fn respond(ports: &[SocketAddr], interval_us: f32, quiet: &[u32], seconds: f
             }),
         )
     };
-    let setpoints: HashMap<SocketAddr, Vec<u8>> = ports
-        .iter()
-        .enumerate()
-        .map(|(i, &a)| (a, setpoint(proto::autopilot::system_id(i))))
+    let setpoints: HashMap<u8, Vec<u8>> = (0..ports.len())
+        .map(|i| {
+            let sys = proto::autopilot::system_id(i);
+            (sys, setpoint(sys))
+        })
         .collect();
     // Let the streams settle at their requested rates before the clock starts.
     let settle = Instant::now() + Duration::from_secs(2);
@@ -119,7 +128,7 @@ pub fn respond(ports: &[SocketAddr], interval_us: f32, quiet: &[u32], seconds: f
         }
         if now >= next_beat {
             next_beat += Duration::from_secs(1);
-            for &to in ports {
+            for &to in &distinct {
                 let _ = sock.send_to(&beat, to);
             }
         }
@@ -127,8 +136,8 @@ pub fn respond(ports: &[SocketAddr], interval_us: f32, quiet: &[u32], seconds: f
             continue;
         };
         received += 1;
-        for id in message_ids(&buf[..n]) {
-            if let (LOCAL_POSITION_NED, Some(sp)) = (id, setpoints.get(&from)) {
+        for (sys, id) in frame_ids(&buf[..n]) {
+            if let (LOCAL_POSITION_NED, Some(sp)) = (id, setpoints.get(&sys)) {
                 let _ = sock.send_to(sp, from);
                 answered += 1;
             }
