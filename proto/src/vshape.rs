@@ -95,11 +95,11 @@ impl WingRule {
     /// UAV's neighbours split by wing without asking the rule of each.
     #[inline]
     pub fn wings_of(self, i: usize, leader: usize, n: usize) -> (Range<usize>, Range<usize>) {
-        let (left, right) = (0..(leader + 1).min(n), leader.min(n)..n);
+        let (l, past_l) = (leader.min(n), (leader + 1).min(n));
         match self {
             WingRule::Symmetric if i == leader => (0..n, n..n),
-            _ if i <= leader => (left, (leader + 1).min(n)..n),
-            _ => (right, 0..leader.min(n)),
+            _ if i <= leader => (0..past_l, past_l..n),
+            _ => (l..n, 0..l),
         }
     }
 }

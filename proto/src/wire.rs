@@ -95,6 +95,16 @@ fn header_of(frame: &[u8]) -> MavHeader {
     }
 }
 
+/// A MAVLink 2 frame's whole length (header, payload, checksum and any signature) and its
+/// message id, read from a header of at least 10 bytes starting with `STX_V2`; nothing is
+/// checked.
+#[inline]
+pub fn v2_shape(head: &[u8]) -> (usize, u32) {
+    let sig = if head[2] & IFLAG_SIGNED != 0 { 13 } else { 0 };
+    let msgid = u32::from(head[7]) | u32::from(head[8]) << 8 | u32::from(head[9]) << 16;
+    (10 + head[1] as usize + 2 + sig, msgid)
+}
+
 /// Like [`parse_datagram`], handing over every well-framed frame with its raw bytes (for
 /// .tlog files), frames of unknown message ids included.
 pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'_>)) {
@@ -108,17 +118,13 @@ pub fn parse_frames(buf: &[u8], stats: &mut WireStats, mut f: impl FnMut(Frame<'
                     return;
                 }
                 let len = buf[i + 1] as usize;
-                let incompat = buf[i + 2];
-                let sig = if incompat & IFLAG_SIGNED != 0 { 13 } else { 0 };
-                let total = 10 + len + 2 + sig;
+                let (total, msgid) = v2_shape(&buf[i..]);
                 if buf.len() - i < total {
                     stats.truncated += 1;
                     tracing::debug!(at = i, len, "truncated MAVLink 2 frame");
                     return;
                 }
                 let frame = &buf[i..i + total];
-                let msgid =
-                    u32::from(frame[7]) | u32::from(frame[8]) << 8 | u32::from(frame[9]) << 16;
                 let payload = &frame[10..10 + len];
                 let sent = u16::from_le_bytes([frame[10 + len], frame[11 + len]]);
                 if sent != crc(&frame[1..10 + len], MavMessage::extra_crc(msgid)) {

@@ -4,15 +4,16 @@
 //! datagram (the least a process that is woken by each can do), the message id read from the
 //! frame header without a checksum, a set-point encoded once before the clock starts.
 
-use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{
-    MavCmd, MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    LOCAL_POSITION_NED_DATA, MavCmd, MavFrame, MavMessage, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
+use mavlink::{MavHeader, MessageData};
 use std::collections::HashMap;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-const LOCAL_POSITION_NED: u32 = 32;
+const LOCAL_POSITION_NED: u32 = LOCAL_POSITION_NED_DATA::ID;
 /// The companion's own system id.
 const GCS_SYSTEM: u32 = 255;
 
@@ -33,20 +34,17 @@ fn header(seq: u8) -> MavHeader {
 }
 
 /// The (system id, message id) of each MAVLink 2 frame packed in `datagram`, by their
-/// headers alone.
+/// headers alone (no checksum).
 fn frame_ids(datagram: &[u8]) -> impl Iterator<Item = (u8, u32)> + '_ {
     let mut at = 0;
     std::iter::from_fn(move || {
         let f = datagram.get(at..)?;
-        if f.len() < 12 || f[0] != 0xFD {
+        if f.len() < 12 || f[0] != mavlink::MAV_STX_V2 {
             return None;
         }
-        let signed = f[2] & 0x01 != 0;
-        at += 12 + f[1] as usize + if signed { 13 } else { 0 };
-        Some((
-            f[5],
-            u32::from(f[7]) | u32::from(f[8]) << 8 | u32::from(f[9]) << 16,
-        ))
+        let (len, id) = proto::wire::v2_shape(f);
+        at += len;
+        Some((f[5], id))
     })
 }
 

@@ -21,7 +21,7 @@ pub struct Boundary {
 }
 
 impl Boundary {
-    pub(crate) fn from_closest(p: Vec2, point: Vec2, inside: bool, surface_normal: Vec2) -> Self {
+    fn from_closest(p: Vec2, point: Vec2, inside: bool, surface_normal: Vec2) -> Self {
         let offset = p - point;
         Self {
             point,
