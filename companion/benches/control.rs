@@ -14,7 +14,7 @@ use criterion::{
 };
 use proto::vshape::{desired_position, leader_index};
 use proto::world::narrow_passage;
-use proto::{Controller, Params, Scenario, UavState, World, v2};
+use proto::{Controller, Obstacle, Params, Polygon, Scenario, UavState, World, v2};
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -81,6 +81,24 @@ fn narrow_passage_run(c: &mut Criterion) {
             b.iter(|| black_box(run_to_goal(&sc).step_index()))
         });
     }
+    // The same walls with every edge cut into 16 collinear pieces: 80 edges a wall, as a map
+    // traced from real surroundings has, where the polygon search is most of a step.
+    let mut sc = Scenario::load(&repo_file(REFERENCE)).unwrap();
+    for o in &mut sc.world.obstacles {
+        if let Obstacle::Polygon(poly) = o {
+            let v = poly.vertices();
+            let cut = (0..v.len())
+                .flat_map(|k| {
+                    let (a, b) = (v[k], v[(k + 1) % v.len()]);
+                    (0..16).map(move |j| a + (b - a) * (j as f64 / 16.0))
+                })
+                .collect();
+            *o = Obstacle::Polygon(Polygon::new(cut).unwrap());
+        }
+    }
+    group.bench_function("reference_80_edge_walls", |b| {
+        b.iter(|| black_box(run_to_goal(&sc).step_index()))
+    });
     group.finish();
 }
 

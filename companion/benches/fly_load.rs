@@ -23,13 +23,25 @@ use std::time::{Duration, Instant};
 struct Cpu {
     user: f64,
     system: f64,
+    /// Times the thread went to sleep waiting (`voluntary_ctxt_switches`): its wake-ups.
+    sleeps: u64,
 }
 
 impl Cpu {
     fn now() -> Self {
         let (user, system) =
             companion::timing::log::thread_cpu_seconds().expect("/proc/thread-self/stat");
-        Self { user, system }
+        let status = std::fs::read_to_string("/proc/thread-self/status").unwrap_or_default();
+        let sleeps = status
+            .lines()
+            .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or(0);
+        Self {
+            user,
+            system,
+            sleeps,
+        }
     }
 
     /// The CPU spent since `earlier`.
@@ -37,6 +49,7 @@ impl Cpu {
         Cpu {
             user: self.user - earlier.user,
             system: self.system - earlier.system,
+            sleeps: self.sleeps - earlier.sleeps,
         }
     }
 
@@ -53,10 +66,11 @@ impl Cpu {
     fn share(self, wall: Duration) -> String {
         let w = wall.as_secs_f64();
         format!(
-            "{:.1} % of one core (user {:.1} %, kernel {:.1} %)",
+            "{:.1} % of one core (user {:.1} %, kernel {:.1} %; {:.0} wake-ups a second)",
             self.percent(wall),
             100.0 * self.user / w,
-            100.0 * self.system / w
+            100.0 * self.system / w,
+            self.sleeps as f64 / w
         )
     }
 }

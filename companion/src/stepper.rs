@@ -7,7 +7,7 @@ use proto::params::UpdateOrder;
 use proto::safety::{Safety, SafetyFilter};
 use proto::scenario::Scenario;
 use proto::vshape::leader_index;
-use proto::{Vec2, World};
+use proto::{Sightings, Vec2, World};
 
 /// Why a run stops stepping.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -33,6 +33,8 @@ pub struct Stepper {
     safety: Option<Safety>,
     positions: Vec<Vec2>,
     speeds: Vec<Vec2>,
+    /// Each UAV's sightings of the polygons, kept between steps of the sequential update.
+    sightings: Vec<Sightings>,
     step: u64,
     /// The step the current goal was set at.
     leg_start: u64,
@@ -64,6 +66,7 @@ impl Stepper {
             },
             positions: Vec::new(),
             speeds: Vec::new(),
+            sightings: Vec::new(),
             step: 0,
             leg_start: 0,
             speed_cap: None,
@@ -173,10 +176,18 @@ impl Stepper {
                 commands.clear();
                 let leader = leader_index(states.len());
                 let mut frame = self.controller.frame(states, self.goal);
+                if self.sightings.len() < states.len() {
+                    self.sightings.resize_with(states.len(), Sightings::default);
+                }
                 for i in 0..states.len() {
-                    let mut c =
-                        self.controller
-                            .command_in(i, states, &frame, &self.world, self.goal);
+                    let mut c = self.controller.command_in(
+                        i,
+                        states,
+                        &frame,
+                        &self.world,
+                        self.goal,
+                        Some(&mut self.sightings[i]),
+                    );
                     if let Some(safety) = &self.safety {
                         self.positions.clear();
                         self.positions.extend(states.iter().map(|s| s.p));

@@ -6,7 +6,7 @@ use crate::geom::{TINY, Vec2, pair_fallback, saturate};
 use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
 use crate::vshape::{WingBearings, leader_index};
-use crate::world::World;
+use crate::world::{Sightings, World};
 
 /// What the controller knows of one UAV.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -182,6 +182,9 @@ pub struct Controller {
     grid: NeighbourGrid,
     positions: Vec<Vec2>,
     neighbours: Vec<usize>,
+    /// Each UAV's sightings of the polygons for [`Controller::commands`], by UAV index: most
+    /// steps then look at one edge of each polygon in range instead of all of them.
+    sightings: Vec<Sightings>,
 }
 
 impl Controller {
@@ -192,6 +195,7 @@ impl Controller {
             params,
             positions: Vec::new(),
             neighbours: Vec::new(),
+            sightings: Vec::new(),
         }
     }
 
@@ -221,7 +225,11 @@ impl Controller {
             self.grid.rebuild(&self.positions);
         }
         let mut nb = std::mem::take(&mut self.neighbours);
-        for i in 0..states.len() {
+        let mut seen = std::mem::take(&mut self.sightings);
+        if seen.len() < states.len() {
+            seen.resize_with(states.len(), Sightings::default);
+        }
+        for (i, seen) in seen.iter_mut().enumerate().take(states.len()) {
             if gated {
                 self.grid.neighbours(
                     &self.positions,
@@ -236,7 +244,7 @@ impl Controller {
                     i,
                     states,
                     &frame,
-                    world,
+                    (world, Some(seen)),
                     goal,
                     (
                         nb.iter().copied().filter(same),
@@ -244,16 +252,17 @@ impl Controller {
                     ),
                 ));
             } else {
-                out.push(self.command_in(i, states, &frame, world, goal));
+                out.push(self.command_in(i, states, &frame, world, goal, Some(seen)));
             }
         }
         self.neighbours = nb;
+        self.sightings = seen;
     }
 
     /// Command for UAV `i` alone, looking at every other UAV: for the sequential update, where
     /// positions change between UAVs and a grid would go stale.
     pub fn command(&self, i: usize, states: &[UavState], world: &World, goal: Vec2) -> Command {
-        self.command_in(i, states, &self.frame(states, goal), world, goal)
+        self.command_in(i, states, &self.frame(states, goal), world, goal, None)
     }
 
     /// Where the V is anchored for these states (the leader's state and the goal alone).
@@ -262,7 +271,8 @@ impl Controller {
     }
 
     /// [`Controller::command`] in a frame the caller keeps: the sequential update needs a new
-    /// one only after the leader moves.
+    /// one only after the leader moves. With `seen`, UAV `i`'s sightings of the polygons,
+    /// which the caller keeps from one step to the next (the same bits, fewer edges looked at).
     pub fn command_in(
         &self,
         i: usize,
@@ -270,6 +280,7 @@ impl Controller {
         frame: &FormationFrame,
         world: &World,
         goal: Vec2,
+        seen: Option<&mut Sightings>,
     ) -> Command {
         let (same, cross) = self
             .params
@@ -280,7 +291,7 @@ impl Controller {
             i,
             states,
             frame,
-            world,
+            (world, seen),
             goal,
             (same.filter(move |&j| j != i), cross),
         )
@@ -288,13 +299,14 @@ impl Controller {
 
     /// Command for UAV `i` given the candidate UAVs it may interact with, those of its wing
     /// and the others (`WingRule::same_wing`), each in ascending order. Range gates are
-    /// applied here, so passing every UAV is always correct.
+    /// applied here, so passing every UAV is always correct. The world comes with UAV `i`'s
+    /// sightings of it, if kept.
     fn command_from(
         &self,
         i: usize,
         states: &[UavState],
         frame: &FormationFrame,
-        world: &World,
+        (world, seen): (&World, Option<&mut Sightings>),
         goal: Vec2,
         (same_wing, cross_wing): (impl Iterator<Item = usize>, impl Iterator<Item = usize>),
     ) -> Command {
@@ -356,7 +368,7 @@ impl Controller {
         }
 
         let k_o = g.k_o * prof.obstacle_gain_factor;
-        world.for_each_sensed(p_i, p.r_s, prof.gate, |b| {
+        world.for_each_sensed(p_i, p.r_s, prof.gate, seen, |b| {
             t.obstacle += behaviour::obstacle(b, k_o, p.r_s, prof.gate, guard);
         });
 

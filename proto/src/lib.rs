@@ -29,4 +29,4 @@ pub use controller::{Command, Controller, FormationFrame, Terms, UavState};
 pub use geom::{Vec2, v2};
 pub use params::{Gains, Params, Profile};
 pub use scenario::{Scenario, ScenarioError};
-pub use world::{Obstacle, Polygon, World};
+pub use world::{Obstacle, Polygon, Sightings, World};

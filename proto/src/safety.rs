@@ -112,7 +112,7 @@ impl Safety {
 
     fn keep_clear(&self, p: Vec2, mut u: Vec2, world: &World) -> Vec2 {
         let f = self.filter;
-        world.for_each_sensed(p, self.obstacle_range(), Gate::Strict, |b| {
+        world.for_each_sensed(p, self.obstacle_range(), Gate::Strict, None, |b| {
             let n = b.outward();
             let min = -(b.signed_distance() - f.clearance) / f.tau;
             let s = n.dot(&u);

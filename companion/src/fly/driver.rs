@@ -6,7 +6,7 @@ use super::flight::{CoreOptions, FlightCore, SoakRun};
 use super::outbox::{Output, Transmit};
 pub(crate) use super::progress::ProgressLine;
 use super::record::FlightRecord;
-use super::sockets::{Outgoing, SEND_BATCH, Sockets};
+use super::sockets::{Inbox, Outgoing, SEND_BATCH, Sockets};
 use super::spec::VehicleSpec;
 use crate::metrics::Summary;
 use anyhow::{Context, Result, bail};
@@ -17,7 +17,6 @@ use proto::clock::SharedClock;
 use proto::endpoint::Endpoint;
 use proto::wire::Packer;
 use std::collections::VecDeque;
-use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -158,18 +157,6 @@ impl Clock {
 /// Datagrams taken in per wake-up at most, so timers and Ctrl-C are still seen under a flood.
 const RECEIVE_BATCH: usize = 64;
 
-#[derive(Debug)]
-pub(crate) struct Datagram {
-    pub link: usize,
-    pub from: SocketAddr,
-    pub bytes: Vec<u8>,
-    /// Wall instant of arrival, for latency: the kernel's stamp where the sockets ask for
-    /// one (`fly::sockets`), else when the reader took it in.
-    pub at: Instant,
-    /// Flight-clock time when the reader took it in (what the core sees).
-    pub t: Duration,
-}
-
 /// The scenario's `[[vehicles]]`.
 fn scenario_vehicles(sc: &Scenario) -> Result<Vec<VehicleSpec>> {
     if sc.file.vehicles.is_empty() {
@@ -299,8 +286,8 @@ fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
 
 /// Runs `work` as a task of the runtime, not as the future the caller blocks on: a runtime
 /// wakes the future it blocks on through its driver (an eventfd write and an extra epoll
-/// round per wake-up, or a wake-up of another thread), while a task woken by the socket
-/// readers or the SITL's turns on the same thread only joins the run queue. A panic in the
+/// round per wake-up, or a wake-up of another thread), while a task woken by its sockets
+/// or the SITL's turns on the same thread only joins the run queue. A panic in the
 /// task is the caller's panic.
 pub(crate) async fn as_task<T: Send + 'static>(
     work: impl Future<Output = Result<T>> + Send + 'static,
@@ -309,6 +296,20 @@ pub(crate) async fn as_task<T: Send + 'static>(
         Ok(r) => r,
         Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
         Err(e) => Err(anyhow::anyhow!("the task was cancelled: {e}")),
+    }
+}
+
+/// Hands the core what the inbox has already read, a batch at most, until the core has
+/// something to say (a set-point then leaves before the next datagram is looked at);
+/// `trigger` becomes the last one's arrival.
+fn hand_over(inbox: &mut Inbox, core: &mut FlightCore, trigger: &mut Option<Instant>) {
+    for _ in 0..RECEIVE_BATCH {
+        let Some(d) = inbox.next() else { break };
+        core.handle_datagram(d.t, d.link, d.from, d.bytes);
+        *trigger = Some(d.at);
+        if core.has_output() {
+            break;
+        }
     }
 }
 
@@ -406,16 +407,8 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     // on its turn on what the other sent (sitl_sim::turns).
     #[cfg(feature = "sitl")]
     let mut turns = rig.as_ref().and_then(|r| r.turns());
-    // Taking turns, the flight reads its sockets itself on its turn; else reader tasks do.
-    #[cfg(feature = "sitl")]
-    let mut turn_readers = turns.as_ref().map(|_| sockets.turn_readers());
-    #[cfg(feature = "sitl")]
-    let (mut rx, readers) = match turns {
-        Some(_) => (tokio::sync::mpsc::channel(1).1, Vec::new()),
-        None => sockets.spawn_readers(&clock),
-    };
-    #[cfg(not(feature = "sitl"))]
-    let (mut rx, readers) = sockets.spawn_readers(&clock);
+    // Taking turns, the flight reads its sockets on its turn; else whenever they hold datagrams.
+    let mut inbox = sockets.inbox(&clock);
     #[cfg(feature = "sitl")]
     let mut my_turn = true;
     let mut datagrams_sent = 0u64;
@@ -495,8 +488,7 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
                 n = t.client_turn() => {
                     let Some(n) = n else { bail!("the bundled SITL stopped before the flight ended") };
                     my_turn = true;
-                    let readers = turn_readers.as_mut().expect("taking turns");
-                    for d in sockets.read_turn(readers, n, &clock).await {
+                    for d in inbox.read_turn(n).await {
                         core.handle_datagram(clock.now(), d.link, d.from, &d.bytes);
                         trigger = Some(d.at);
                     }
@@ -510,26 +502,20 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
             continue;
         }
         trigger = None;
+        // What the last read brought and the core has not had yet, before waiting again.
+        if inbox.pending() {
+            hand_over(&mut inbox, &mut core, &mut trigger);
+            continue;
+        }
         let wake = clock.wake_at(deadline).into();
         if sleep.deadline() != wake {
             sleep.as_mut().reset(wake);
         }
         tokio::select! {
-            d = rx.recv() => {
-                let Some(d) = d else { bail!("every socket closed") };
-                // What is already queued, one wake-up for all, until the core has something
-                // to say.
-                let (mut next, mut taken) = (Some(d), 0);
-                while let Some(d) = next.take() {
-                    core.handle_datagram(d.t, d.link, d.from, &d.bytes);
-                    trigger = Some(d.at);
-                    taken += 1;
-                    // Only what will be handled is taken off the queue.
-                    if taken < RECEIVE_BATCH && !core.has_output() {
-                        next = rx.try_recv().ok();
-                    }
-                }
-            }
+            r = inbox.fill() => match r {
+                Ok(()) => hand_over(&mut inbox, &mut core, &mut trigger),
+                Err(e) => tracing::debug!(error = %e, "receive failed"),
+            },
             _ = &mut sleep => {
                 core.handle_timeout(clock.now());
             }
@@ -539,9 +525,6 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
                 on_ctrl_c(&mut core, clock.now());
             }
         }
-    }
-    for r in readers {
-        r.abort();
     }
     tracing::debug!(datagrams = datagrams_sent, "sent");
     if let Some(p) = &progress {

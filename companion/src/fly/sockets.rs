@@ -6,15 +6,15 @@
 //! routing refuses it as it refused a stranger before. A `udpin` link keeps its own socket,
 //! bound where the scenario says.
 
-use super::driver::{Clock, Datagram};
+use super::driver::Clock;
 use anyhow::{Context, Result};
 use proto::endpoint::Endpoint;
 use rustc_hash::FxHashMap;
 use std::net::{IpAddr, Ipv4Addr, SocketAddr};
 use std::sync::Arc;
+use std::task::Poll;
 use std::time::{Duration, Instant};
 use tokio::net::UdpSocket;
-use tokio::sync::mpsc;
 
 /// Datagrams per `recvmmsg` / `sendmmsg` call. A send batch is also how many datagrams go
 /// out before the first of them is counted as sent (latency), so it stays small.
@@ -128,44 +128,21 @@ impl Sockets {
             .unwrap_or_default()
     }
 
-    /// A reader task per socket, all feeding one channel (datagrams carry their link).
-    pub fn spawn_readers(
-        &self,
-        clock: &Clock,
-    ) -> (mpsc::Receiver<Datagram>, Vec<tokio::task::JoinHandle<()>>) {
-        let (tx, rx) = mpsc::channel::<Datagram>(8192);
-        let readers = self
-            .socks
-            .iter()
-            .zip(&self.demux)
-            .map(|(s, d)| {
-                let reader = Reader::new(d.clone(), self.stamp);
-                tokio::spawn(read_loop(s.clone(), reader, clock.clone(), tx.clone()))
-            })
-            .collect();
-        (rx, readers)
+    /// Every socket's reader, for the task that handles the datagrams ([`Inbox`]).
+    pub fn inbox(&self, clock: &Clock) -> Inbox {
+        Inbox {
+            socks: self.socks.clone(),
+            readers: self.readers(),
+            clock: clock.clone(),
+            current: 0,
+        }
     }
 
-    /// A [`Reader`] per socket, for [`Sockets::read_turn`].
-    #[cfg(feature = "sitl")]
-    pub fn turn_readers(&self) -> Vec<Reader> {
+    fn readers(&self) -> Vec<Reader> {
         self.demux
             .iter()
             .map(|d| Reader::new(d.clone(), self.stamp))
             .collect()
-    }
-
-    /// The `n` datagrams the bundled SITL sent in its turn, read on the flight's own task
-    /// ([`sitl_sim::turns::read_batch`]) and ordered by link; what did come when some are
-    /// missing after the turns' timeout.
-    #[cfg(feature = "sitl")]
-    pub async fn read_turn(&self, readers: &mut [Reader], n: u64, clock: &Clock) -> Vec<Datagram> {
-        let read = |k: usize, sock: &UdpSocket, batch: &mut Vec<Datagram>| {
-            readers[k].take(sock, clock, batch)
-        };
-        match sitl_sim::turns::read_batch(&self.socks, n, read, |d| d.link).await {
-            Ok(b) | Err(b) => b,
-        }
     }
 
     /// Sends `batch` in order, consecutive datagrams of one socket a system call at a time
@@ -255,11 +232,53 @@ async fn send_run(sock: &UdpSocket, run: &[Outgoing]) -> u64 {
     sent as u64
 }
 
-/// What one socket's reading needs: its slots, its demultiplexer and whether it takes in
-/// arrival stamps. A reader task and a flight taking turns both read through it.
+/// A datagram taken in, lent from its reader's slot until the reader reads again.
+#[derive(Debug)]
+pub(crate) struct Incoming<'a> {
+    pub link: usize,
+    pub from: SocketAddr,
+    pub bytes: &'a [u8],
+    /// Wall instant of arrival, for latency: the kernel's stamp where the sockets ask for
+    /// one ([`stamp_arrivals`]), else when it was read.
+    pub at: Instant,
+    /// Flight-clock time when it was read (what the core sees).
+    pub t: Duration,
+}
+
+/// A datagram taken in and kept: what a flight taking turns reads in its turn.
+#[cfg(any(test, feature = "sitl"))]
+#[derive(Debug)]
+pub(crate) struct Datagram {
+    pub link: usize,
+    pub from: SocketAddr,
+    pub bytes: Vec<u8>,
+    /// See [`Incoming::at`].
+    pub at: Instant,
+}
+
+#[cfg(any(test, feature = "sitl"))]
+impl Incoming<'_> {
+    fn to_owned(&self) -> Datagram {
+        Datagram {
+            link: self.link,
+            from: self.from,
+            bytes: self.bytes.to_vec(),
+            at: self.at,
+        }
+    }
+}
+
+/// What one socket's reading needs: its slots, the batch last read into them, its
+/// demultiplexer and whether it takes in arrival stamps. The flight's [`Inbox`] and a flight
+/// taking turns both read through it.
 pub(crate) struct Reader {
     slots: Vec<Vec<u8>>,
     got: Vec<Received>,
+    /// How many of `got` have been lent out.
+    lent: usize,
+    /// When `got` was read: the instant, wall-clock time since the Unix epoch (where stamps
+    /// are taken in) and flight time.
+    read: (Instant, Option<Duration>, Duration),
     demux: Arc<Demux>,
     stamp: bool,
 }
@@ -269,24 +288,31 @@ impl Reader {
         Self {
             slots: vec![vec![0u8; SLOT]; RECV_BATCH],
             got: Vec::with_capacity(RECV_BATCH),
+            lent: 0,
+            read: (Instant::now(), None, Duration::ZERO),
             demux,
             stamp,
         }
     }
 
-    /// Takes what `sock` holds, up to a batch, into `out` without waiting; `WouldBlock` when
-    /// it holds nothing. The socket's readiness is cleared whenever the read showed it empty,
-    /// whether or not it brought datagrams.
-    fn take(
-        &mut self,
-        sock: &UdpSocket,
-        clock: &Clock,
-        out: &mut Vec<Datagram>,
-    ) -> std::io::Result<()> {
+    /// Whether datagrams of the last read are still to be lent out.
+    fn pending(&self) -> bool {
+        self.lent < self.got.len()
+    }
+
+    /// Reads what `sock` holds, up to a batch, into the slots without waiting; `WouldBlock`
+    /// when it holds nothing. The socket's readiness is cleared whenever the read showed it
+    /// empty, whether or not it brought datagrams. The last batch must have been lent out.
+    fn fill(&mut self, sock: &UdpSocket, clock: &Clock) -> std::io::Result<()> {
+        debug_assert!(
+            !self.pending(),
+            "a read would overwrite datagrams not yet lent"
+        );
         let (slots, got, stamp) = (&mut self.slots, &mut self.got, self.stamp);
         // Emptied here, not in `mmsg::recv`: a socket that is not ready never reaches the read,
         // and the last batch must not be taken again.
         got.clear();
+        self.lent = 0;
         let r = sock.try_io(tokio::io::Interest::READABLE, || {
             // A read that proved the socket empty clears its readiness at once, its datagrams
             // kept, instead of after one more read that would fail: that read was a second
@@ -301,46 +327,120 @@ impl Reader {
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock && !self.got.is_empty() => {}
             r => r?,
         }
-        let (read_at, t) = (Instant::now(), clock.now());
         let read_wall = stamp
             .then(|| std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH))
             .and_then(Result::ok);
-        out.extend(self.got.iter().zip(&self.slots).map(|(r, slot)| Datagram {
+        self.read = (Instant::now(), read_wall, clock.now());
+        Ok(())
+    }
+
+    /// The next datagram of the last read.
+    fn lend(&mut self) -> Option<Incoming<'_>> {
+        let r = *self.got.get(self.lent)?;
+        let slot = &self.slots[self.lent];
+        self.lent += 1;
+        let (read_at, read_wall, t) = self.read;
+        Some(Incoming {
             link: self.demux.link(r.from),
             from: r.from,
-            bytes: slot[..r.len.min(SLOT)].to_vec(),
+            bytes: &slot[..r.len.min(SLOT)],
             at: arrival(read_at, read_wall, r.arrived),
             t,
-        }));
+        })
+    }
+
+    /// Takes what `sock` holds, up to a batch, into `out` without waiting; `WouldBlock` when
+    /// it holds nothing (as [`Reader::fill`]).
+    #[cfg(any(test, feature = "sitl"))]
+    fn take(
+        &mut self,
+        sock: &UdpSocket,
+        clock: &Clock,
+        out: &mut Vec<Datagram>,
+    ) -> std::io::Result<()> {
+        self.fill(sock, clock)?;
+        while let Some(d) = self.lend() {
+            out.push(d.to_owned());
+        }
         Ok(())
     }
 }
 
-async fn read_loop(
-    sock: Arc<UdpSocket>,
-    mut reader: Reader,
+/// Every socket of a flight or a monitor, read on the task that handles the datagrams: a
+/// wake-up reads a batch and lends its datagrams out of the slots they were read into, with
+/// no reader task, channel or copy between the kernel and the core.
+pub(crate) struct Inbox {
+    socks: Vec<Arc<UdpSocket>>,
+    readers: Vec<Reader>,
     clock: Clock,
-    tx: mpsc::Sender<Datagram>,
-) {
-    let mut taken = Vec::with_capacity(RECV_BATCH);
-    loop {
-        if let Err(e) = sock.readable().await {
-            tracing::debug!(error = %e, "socket not readable");
-            return;
+    /// The reader read last; the next wait looks at the one after it first, so that a socket
+    /// that never empties cannot starve the others.
+    current: usize,
+}
+
+impl Inbox {
+    /// The next datagram already read, without waiting.
+    pub fn next(&mut self) -> Option<Incoming<'_>> {
+        let k = (0..self.readers.len())
+            .map(|k| (self.current + k) % self.readers.len())
+            .find(|&k| self.readers[k].pending())?;
+        self.current = k;
+        self.readers[k].lend()
+    }
+
+    /// The `n` datagrams the bundled SITL sent in its turn ([`sitl_sim::turns::read_batch`]),
+    /// ordered by link; what did come when some are missing after the turns' timeout.
+    #[cfg(feature = "sitl")]
+    pub async fn read_turn(&mut self, n: u64) -> Vec<Datagram> {
+        let (readers, clock) = (&mut self.readers, &self.clock);
+        let read = |k: usize, sock: &UdpSocket, batch: &mut Vec<Datagram>| {
+            readers[k].take(sock, clock, batch)
+        };
+        match sitl_sim::turns::read_batch(&self.socks, n, read, |d| d.link).await {
+            Ok(b) | Err(b) => b,
         }
-        match reader.take(&sock, &clock, &mut taken) {
-            Ok(()) => {
-                for d in taken.drain(..) {
-                    if tx.send(d).await.is_err() {
-                        return;
+    }
+
+    /// Whether datagrams already read are still to be handed out.
+    pub fn pending(&self) -> bool {
+        self.readers.iter().any(Reader::pending)
+    }
+
+    /// Waits until a socket holds datagrams, then reads a batch of them for [`Inbox::next`].
+    /// Nothing is lost when the wait is dropped. Call it only when nothing is pending.
+    pub async fn fill(&mut self) -> std::io::Result<()> {
+        let n = self.socks.len();
+        let start = (self.current + 1) % n.max(1);
+        let (socks, readers, clock) = (&self.socks, &mut self.readers, &self.clock);
+        let r = std::future::poll_fn(|cx| {
+            for k in (0..n).map(|k| (start + k) % n) {
+                // Every socket that is not ready registers the waker, so whichever becomes
+                // readable wakes us; one that proves empty clears its readiness and is
+                // asked again, to register.
+                loop {
+                    match socks[k].poll_recv_ready(cx) {
+                        Poll::Ready(Ok(())) => match readers[k].fill(&socks[k], clock) {
+                            Ok(()) => return Poll::Ready(Ok(k)),
+                            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                            Err(e) => return Poll::Ready(Err(e)),
+                        },
+                        Poll::Ready(Err(e)) => return Poll::Ready(Err(e)),
+                        Poll::Pending => break,
                     }
                 }
             }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Poll::Pending
+        })
+        .await;
+        match r {
+            Ok(k) => {
+                self.current = k;
+                Ok(())
+            }
             Err(e) => {
                 // An ICMP "port unreachable" for an earlier send: not fatal, but do not spin.
-                tracing::debug!(error = %e, "receive failed");
                 tokio::time::sleep(Duration::from_millis(1)).await;
+                Err(e)
             }
         }
     }

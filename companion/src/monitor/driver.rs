@@ -8,7 +8,7 @@ use crate::fly::tlog::Tlog;
 use crate::timing::RunTiming;
 use crate::timing::log::{WindowLog, cpu_seconds, rss_kib};
 use crate::timing::verdict::Verdict;
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use proto::endpoint::Endpoint;
 use proto::scenario::Soak;
 use std::path::PathBuf;
@@ -57,7 +57,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
     for (link, ep) in opts.endpoints.iter().enumerate() {
         eprintln!("listening: {ep} (local {})", sockets.local_addr(link));
     }
-    let (mut rx, readers) = sockets.spawn_readers(&clock);
+    let mut inbox = sockets.inbox(&clock);
     let mut tlog = Tlog::create(
         &opts.out,
         "monitor",
@@ -88,11 +88,17 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         if now >= end {
             break;
         }
+        // A datagram at a time, each followed by what the core has to say.
+        if let Some(d) = inbox.next() {
+            core.handle_datagram(d.t, d.link, d.from, d.bytes);
+            continue;
+        }
         let wake = deadline.min(end);
         tokio::select! {
-            d = rx.recv() => {
-                let Some(d) = d else { bail!("every socket closed") };
-                core.handle_datagram(d.t, d.link, d.from, &d.bytes);
+            r = inbox.fill() => {
+                if let Err(e) = r {
+                    tracing::debug!(error = %e, "receive failed");
+                }
             }
             _ = tokio::time::sleep_until(clock.wake_at(wake).into()) => {
                 core.handle_timeout(clock.now());
@@ -105,9 +111,6 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         }
     }
     progress.done();
-    for r in readers {
-        r.abort();
-    }
     core.handle_timeout(clock.now());
     loop {
         match core.poll_output() {

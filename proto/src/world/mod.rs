@@ -2,7 +2,7 @@
 
 mod polygon;
 
-pub use polygon::{Polygon, PolygonError};
+pub use polygon::{Polygon, PolygonError, Sighting};
 
 use crate::geom::{TINY, Vec2, direction_or, v2};
 
@@ -127,13 +127,24 @@ impl World {
     }
 
     /// Calls `f` with the closest boundary point of every obstacle a UAV at `p` senses within `r_s`.
-    /// A UAV inside an obstacle always senses it.
-    pub fn for_each_sensed(&self, p: Vec2, r_s: f64, gate: Gate, mut f: impl FnMut(&Boundary)) {
-        for o in &self.obstacles {
+    /// A UAV inside an obstacle always senses it. With `seen`, the UAV's sightings of the
+    /// polygons answer where they hold, with the same bits, and are kept up to date.
+    pub fn for_each_sensed(
+        &self,
+        p: Vec2,
+        r_s: f64,
+        gate: Gate,
+        mut seen: Option<&mut Sightings>,
+        mut f: impl FnMut(&Boundary),
+    ) {
+        for (k, o) in self.obstacles.iter().enumerate() {
             if o.surely_beyond(p, r_s) {
                 continue;
             }
-            let b = o.closest(p);
+            let b = match (o, seen.as_deref_mut()) {
+                (Obstacle::Polygon(poly), Some(s)) => s.closest(k, poly, p),
+                _ => o.closest(p),
+            };
             if b.inside || gate.admits(b.distance, r_s) {
                 f(&b);
             }
@@ -150,6 +161,24 @@ impl World {
             .iter()
             .map(|o| o.closest(p).signed_distance())
             .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// One UAV's [`Sighting`]s of a world's obstacles, by obstacle index. A sighting names its
+/// polygon, so one kept past a change of the world is searched again, never trusted.
+#[derive(Clone, Debug, Default)]
+pub struct Sightings {
+    seen: Vec<Sighting>,
+    /// Scratch space for a full search's edge distances.
+    distances: Vec<f64>,
+}
+
+impl Sightings {
+    fn closest(&mut self, obstacle: usize, poly: &Polygon, p: Vec2) -> Boundary {
+        if self.seen.len() <= obstacle {
+            self.seen.resize_with(obstacle + 1, Sighting::default);
+        }
+        poly.closest_seen(p, &mut self.seen[obstacle], &mut self.distances)
     }
 }
 
@@ -307,15 +336,15 @@ mod tests {
     fn sensing_is_limited_to_range() {
         let w = World::new(vec![square()]);
         let mut seen = 0;
-        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Strict, |_| seen += 1);
+        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Strict, None, |_| seen += 1);
         assert_eq!(
             seen, 0,
             "exactly at r_s is not sensed under the strict gate"
         );
-        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Inclusive, |_| seen += 1);
+        w.for_each_sensed(v2(4.0, 1.0), 2.0, Gate::Inclusive, None, |_| seen += 1);
         assert_eq!(seen, 1);
         let mut seen = 0;
-        w.for_each_sensed(v2(1.0, 1.0), 0.1, Gate::Strict, |_| seen += 1);
+        w.for_each_sensed(v2(1.0, 1.0), 0.1, Gate::Strict, None, |_| seen += 1);
         assert_eq!(seen, 1, "a UAV inside an obstacle always senses it");
     }
 
@@ -344,7 +373,7 @@ mod tests {
             let p = c + v2(a.cos(), a.sin()) * r;
             for gate in [Gate::Strict, Gate::Inclusive] {
                 let mut seen = Vec::new();
-                w.for_each_sensed(p, r_s, gate, |b| seen.push(b.point));
+                w.for_each_sensed(p, r_s, gate, None, |b| seen.push(b.point));
                 let exact: Vec<Vec2> = w
                     .obstacles
                     .iter()

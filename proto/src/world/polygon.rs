@@ -1,17 +1,32 @@
 //! Polygon obstacles: their validation, inside test and closest-point search.
 
+mod sighting;
+
+pub use sighting::Sighting;
+
 use super::Boundary;
 use crate::geom::{TINY, Vec2, closest_on_edge, direction_or, inverse_length2, v2};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// A closed polygon obstacle; the last vertex connects back to the first.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct Polygon {
+    /// Which polygon this is, for a [`Sighting`] of it: unique to each `Polygon::new` (a
+    /// polygon cannot change after it), shared by its clones.
+    id: u64,
     vertices: Vec<Vec2>,
     bbox_min: Vec2,
     bbox_max: Vec2,
     /// Each edge as the closest-point search needs it, computed once: the search runs for
     /// every UAV at every step.
     segments: Vec<Segment>,
+}
+
+/// Polygons are equal when their vertices are (the rest follows from them).
+impl PartialEq for Polygon {
+    fn eq(&self, other: &Self) -> bool {
+        self.vertices == other.vertices
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -130,7 +145,9 @@ impl Polygon {
                 }
             })
             .collect();
+        static NEXT_ID: AtomicU64 = AtomicU64::new(0);
         Ok(Self {
+            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
             vertices,
             bbox_min,
             bbox_max,
@@ -168,19 +185,36 @@ impl Polygon {
     }
 
     pub(super) fn closest(&self, p: Vec2) -> Boundary {
-        let mut best = f64::INFINITY;
-        let mut point = self.vertices[0];
-        let mut edge_normal = v2(1.0, 0.0);
-        for e in &self.segments {
+        self.search(p, 0..self.segments.len(), |_, _| {})
+            .boundary(p, self.contains(p))
+    }
+
+    /// The closest point to `p` of the edges `edges` (ascending); the first edge nearest
+    /// wins. `each` hears every edge's squared distance.
+    #[inline(always)]
+    fn search(
+        &self,
+        p: Vec2,
+        edges: impl Iterator<Item = usize>,
+        mut each: impl FnMut(usize, f64),
+    ) -> Search {
+        let mut s = Search {
+            best: f64::INFINITY,
+            point: self.vertices[0],
+            normal: v2(1.0, 0.0),
+        };
+        for k in edges {
+            let e = &self.segments[k];
             let c = closest_on_edge(p, e.a, e.ab, e.inv_len2);
             let d = (p - c).norm_squared();
-            if d < best {
-                best = d;
-                point = c;
-                edge_normal = e.outward;
+            each(k, d);
+            if d < s.best {
+                s.best = d;
+                s.point = c;
+                s.normal = e.outward;
             }
         }
-        Boundary::from_closest(p, point, self.contains(p), edge_normal)
+        s
     }
 
     /// Squared distance from `p` to the bounding box: a cheap lower bound of the squared
@@ -189,5 +223,19 @@ impl Polygon {
         let dx = (self.bbox_min.x - p.x).max(0.0).max(p.x - self.bbox_max.x);
         let dy = (self.bbox_min.y - p.y).max(0.0).max(p.y - self.bbox_max.y);
         dx * dx + dy * dy
+    }
+}
+
+/// What [`Polygon::search`] found.
+struct Search {
+    /// Squared distance to the nearest edge.
+    best: f64,
+    point: Vec2,
+    normal: Vec2,
+}
+
+impl Search {
+    fn boundary(&self, p: Vec2, inside: bool) -> Boundary {
+        Boundary::from_closest(p, self.point, inside, self.normal)
     }
 }

@@ -3,6 +3,21 @@
 
 use super::*;
 
+/// The inbox's next datagram, kept, waiting for one where none is read yet (a hang guard
+/// only: every datagram a test waits for is already sent).
+async fn next(inbox: &mut Inbox) -> Datagram {
+    let guard = Duration::from_secs(30);
+    loop {
+        if let Some(d) = inbox.next() {
+            return d.to_owned();
+        }
+        tokio::time::timeout(guard, inbox.fill())
+            .await
+            .expect("a sent datagram wakes the inbox")
+            .unwrap();
+    }
+}
+
 /// A hundred `udpout` peers on one shared socket: every datagram each sends arrives once,
 /// on the link of its sender, and a batch sent to all reaches each peer.
 #[tokio::test]
@@ -20,7 +35,7 @@ async fn shared_socket_demultiplexes_by_source_and_loses_nothing() {
     let clock = Clock::Wall {
         start: Instant::now(),
     };
-    let (mut rx, readers) = sockets.spawn_readers(&clock);
+    let mut inbox = sockets.inbox(&clock);
     let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
     let rounds = 20;
     for r in 0..rounds {
@@ -30,7 +45,7 @@ async fn shared_socket_demultiplexes_by_source_and_loses_nothing() {
     }
     let mut seen = vec![0usize; n];
     for _ in 0..n * rounds {
-        let d = rx.recv().await.unwrap();
+        let d = next(&mut inbox).await;
         assert_eq!(d.bytes[0] as usize, d.link, "{d:?}");
         seen[d.link] += 1;
     }
@@ -38,13 +53,10 @@ async fn shared_socket_demultiplexes_by_source_and_loses_nothing() {
     // A datagram longer than a slot arrives cut, on its sender's link, and nothing stalls.
     peers[7].send_to(&[7u8; SLOT + 1000], ours).unwrap();
     peers[8].send_to(&[8u8; 3], ours).unwrap();
-    let d = rx.recv().await.unwrap();
+    let d = next(&mut inbox).await;
     assert_eq!((d.link, d.bytes.len()), (7, SLOT));
-    let d = rx.recv().await.unwrap();
+    let d = next(&mut inbox).await;
     assert_eq!((d.link, d.bytes.len()), (8, 3));
-    for r in readers {
-        r.abort();
-    }
     let batch: Vec<Outgoing> = (0..n)
         .map(|i| Outgoing {
             link: i,
@@ -84,12 +96,8 @@ async fn a_datagram_carries_its_kernel_arrival_time() {
         let clock = Clock::Wall {
             start: Instant::now(),
         };
-        let (mut rx, readers) = sockets.spawn_readers(&clock);
-        let d = rx.recv().await.unwrap();
+        let d = next(&mut sockets.inbox(&clock)).await;
         assert_eq!(d.bytes, [1, 2, 3]);
-        for r in readers {
-            r.abort();
-        }
         (d.at, before_readers)
     }
     let (at, before) = one(false).await;
