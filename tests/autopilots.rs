@@ -9,6 +9,7 @@
 //! autopilots are part of the machine) turns the skip into a failure.
 
 use crate::require;
+use crate::scratch::Scratch;
 use proto::autopilot::Flavour;
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
@@ -73,6 +74,8 @@ pub struct Autopilots {
     pub instances: Vec<Instance>,
     /// The shell that ran the start script and stays, as the instances' parent, until they end.
     parent: std::process::Child,
+    /// The instances' directories (logs, parameters, storage), removed after they are killed.
+    _work: Scratch,
     _turn: MutexGuard<'static, ()>,
 }
 
@@ -116,12 +119,7 @@ impl Autopilots {
             return None;
         };
         let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        let work = std::env::temp_dir().join(format!(
-            "vshape-{flavour}-{}-{}",
-            std::process::id(),
-            unique()
-        ));
-        std::fs::create_dir_all(&work).expect("create the autopilots' work directory");
+        let work = Scratch::made("vshape", &format!("{flavour}-{}", unique()));
         // ArduPilot's SITL exits when the process that started it dies, and the start script
         // starts each instance as its own child and then returns: instances that look at their
         // parent after the script has gone exit at boot (seen here: one or two of three, at
@@ -132,7 +130,7 @@ impl Autopilots {
             .arg(r#". "$0" "$@"; wait"#)
             .arg(&script)
             .arg(n.to_string())
-            .arg(&work);
+            .arg(work.path());
         if flavour == Flavour::ArduPilot {
             cmd.arg(ARDUPILOT_BASE_PORT.to_string())
                 .arg(speedup.to_string());
@@ -180,6 +178,7 @@ impl Autopilots {
             flavour,
             instances,
             parent,
+            _work: work,
             _turn: turn,
         })
     }

@@ -2,26 +2,26 @@
 //! clock (most tests), or over UDP on loopback (the smoke tests).
 
 use crate::repo_path;
+use crate::scratch::Scratch;
 use companion::fly::harness::{Direction, Hooks, fly_in_memory_with};
 use companion::fly::{FlyOptions, FlyReport, Outcome, SitlOptions, fly};
 use proto::Scenario;
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 pub fn narrow_passage() -> Scenario {
     Scenario::load(&repo_path("configs/narrow-passage.toml")).unwrap()
 }
 
-pub fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("fly-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A flight's output directory, removed when dropped unless the test fails.
+pub fn out_dir(name: &str) -> Scratch {
+    Scratch::new("fly-test", name)
 }
 
-pub fn options(name: &str, sc: Scenario, sitl: SitlOptions, land: bool) -> (FlyOptions, PathBuf) {
+pub fn options(name: &str, sc: Scenario, sitl: SitlOptions, land: bool) -> (FlyOptions, Scratch) {
     let out = out_dir(name);
-    let mut o = FlyOptions::new(sc, 1, out.clone());
+    let mut o = FlyOptions::new(sc, 1, out.to_path_buf());
     o.land = land;
     // The companion holds the key the SITL holds, as `fly --sitl --signing-key` does.
     o.signing_key = sitl.signing_key.clone();
@@ -35,12 +35,12 @@ pub fn memory_flight_with(
     sc: Scenario,
     sitl: SitlOptions,
     hooks: Hooks<'_>,
-) -> (FlyReport, PathBuf) {
+) -> (FlyReport, Scratch) {
     let (o, out) = options(name, sc, sitl, true);
     (fly_in_memory_with(&o, hooks).unwrap(), out)
 }
 
-pub fn memory_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
+pub fn memory_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, Scratch) {
     memory_flight_with(name, sc, sitl, Hooks::default())
 }
 
@@ -53,7 +53,7 @@ pub fn tapped<'a>(tap: impl FnMut(Duration, Direction, usize, &[u8]) -> bool + '
 }
 
 /// A flight over UDP on loopback against the SITL started in-process.
-pub fn udp_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, PathBuf) {
+pub fn udp_flight(name: &str, sc: Scenario, sitl: SitlOptions) -> (FlyReport, Scratch) {
     let land = sitl.lockstep;
     let (o, out) = options(name, sc, sitl, land);
     let rt = companion::fly::runtime(&o).unwrap();

@@ -29,6 +29,7 @@ pub mod autopilots;
 pub mod flights;
 pub mod forgery;
 pub mod fuzz;
+pub mod scratch;
 pub mod sitl_client;
 
 /// Set (to 1) where every test dependency must be present, as in CI: a test that would skip

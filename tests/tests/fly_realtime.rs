@@ -21,7 +21,7 @@ fn a_real_time_flight_of_forty_loses_no_frame_on_a_clean_link() {
     file.run.max_steps = 150;
     let sc = Scenario::from_file(file, Path::new("realtime-40.toml")).unwrap();
     let out = out_dir("realtime-40");
-    let mut o = FlyOptions::new(sc, 1, out.clone());
+    let mut o = FlyOptions::new(sc, 1, out.to_path_buf());
     // Every default stream on: several datagrams per vehicle per period, so a burst is far
     // longer than one take-in of the driver.
     o.quiet_streams = Some(false);

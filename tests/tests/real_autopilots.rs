@@ -9,6 +9,7 @@
 //! every vehicle in its hold mode (or landed) at the end.
 
 use integration_tests::autopilots::{ARDUPILOT_BASE_PORT, Autopilots};
+use integration_tests::scratch::Scratch;
 use integration_tests::{companion_binary, repo_path};
 use proto::autopilot::Flavour;
 use std::io::{BufRead, BufReader};
@@ -22,6 +23,8 @@ struct Flight {
     log: String,
     summary: serde_json::Value,
     out: PathBuf,
+    /// The flight's directory (scenario and `out`), kept while the flight is looked at.
+    _dir: Scratch,
 }
 
 impl Flight {
@@ -68,6 +71,37 @@ fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
     file
 }
 
+/// How many times a flight is flown when an autopilot's own simulation fails under it.
+const ATTEMPTS: usize = 2;
+
+/// [`fly`] against three fresh instances of `flavour`, flown once more on fresh ones when an
+/// autopilot reported a fault of its own simulation ([`Autopilots::own_fault`]: on a busy
+/// machine PX4's real-time simulation starves, and the flight then says nothing of the
+/// companion); `None` where the autopilot is not here. The instances are returned for the
+/// test's checks of their consoles, and stay alive until it ends.
+fn fly_fresh(
+    flavour: Flavour,
+    name: &str,
+    mission: &str,
+    args: &[&str],
+    on_formation: impl Fn(&Child, &Autopilots),
+) -> Option<(Autopilots, Flight)> {
+    let mut attempt = 0;
+    loop {
+        attempt += 1;
+        let ap = Autopilots::start(flavour, 3, 1.0)?;
+        let f = fly(name, &ap, mission, args, &on_formation);
+        match ap.own_fault() {
+            Some(fault) if attempt < ATTEMPTS => {
+                eprintln!(
+                    "{name}, attempt {attempt}: the autopilot failed on its own ({fault}); flying again"
+                );
+            }
+            _ => return Some((ap, f)),
+        }
+    }
+}
+
 /// Runs `companion fly` against `ap`; `on_formation` is called once the formation flight
 /// starts, with the companion's process.
 fn fly(
@@ -77,8 +111,7 @@ fn fly(
     args: &[&str],
     on_formation: impl FnOnce(&Child, &Autopilots),
 ) -> Flight {
-    let dir = std::env::temp_dir().join(format!("vshape-real-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = Scratch::new("vshape-real", name);
     let file = scenario(ap, mission, &dir);
     let out = dir.join("run");
     let mut child = Command::new(companion_binary())
@@ -129,12 +162,13 @@ fn fly(
         log,
         summary,
         out,
+        _dir: dir,
     }
 }
 
 /// The offline run of the same scenario: the formation time a flight is held to.
 fn offline_time(ap: &Autopilots) -> f64 {
-    let dir = std::env::temp_dir().join(format!("vshape-real-offline-{}", std::process::id()));
+    let dir = Scratch::new("vshape-real", "offline");
     let file = scenario(ap, "", &dir);
     let sc = proto::Scenario::load(&file).unwrap();
     companion::simulate::simulate_to_dir(&sc, 1, &dir.join("sim"), || 0.0)
@@ -232,10 +266,9 @@ fn sleep_then(secs: f64) {
 
 #[test]
 fn px4_three_vehicles_pass_safely_and_land() {
-    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
+    let Some((ap, f)) = fly_fresh(Flavour::Px4, "px4-land", "", &["--land"], |_, _| {}) else {
         return;
     };
-    let f = fly("px4-land", &ap, "", &["--land"], |_, _| {});
     assert_safe_at_goal(&f, &ap);
     assert_bundled_sitl_agrees(&f, &ap);
     all_say(
@@ -248,10 +281,9 @@ fn px4_three_vehicles_pass_safely_and_land() {
 
 #[test]
 fn ardupilot_three_vehicles_pass_safely_and_hold() {
-    let Some(ap) = Autopilots::start(Flavour::ArduPilot, 3, 1.0) else {
+    let Some((ap, f)) = fly_fresh(Flavour::ArduPilot, "ardupilot", "", &[], |_, _| {}) else {
         return;
     };
-    let f = fly("ardupilot", &ap, "", &[], |_, _| {});
     assert_safe_at_goal(&f, &ap);
     assert_bundled_sitl_agrees(&f, &ap);
     all_say(
@@ -264,14 +296,13 @@ fn ardupilot_three_vehicles_pass_safely_and_hold() {
 
 #[test]
 fn px4_leader_killed_mid_flight_the_others_reform_and_finish() {
-    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
-        return;
-    };
     // The leader (slot 1, system 2) dies 8 s into the formation flight.
-    let f = fly("px4-kill", &ap, "", &[], |_, ap| {
+    let Some((ap, f)) = fly_fresh(Flavour::Px4, "px4-kill", "", &[], |_, ap| {
         sleep_then(8.0);
         ap.kill(1);
-    });
+    }) else {
+        return;
+    };
     let why = format!("{}\n{}", f.log, ap.consoles());
     assert_eq!(f.code, Some(0), "the two left reach the goal safely: {why}");
     assert!(f.log.contains("re-forming a V of 2"), "{why}");
@@ -280,15 +311,14 @@ fn px4_leader_killed_mid_flight_the_others_reform_and_finish() {
 
 #[test]
 fn px4_ctrl_c_sends_every_vehicle_to_hold() {
-    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
-        return;
-    };
-    let f = fly("px4-ctrl-c", &ap, "", &[], |child, _| {
+    let Some((_ap, f)) = fly_fresh(Flavour::Px4, "px4-ctrl-c", "", &[], |child, _| {
         sleep_then(5.0);
         let _ = Command::new("kill")
             .args(["-INT", &child.id().to_string()])
             .status();
-    });
+    }) else {
+        return;
+    };
     assert_eq!(f.code, Some(130), "{}", f.log);
     all_say(
         &f,
@@ -300,19 +330,18 @@ fn px4_ctrl_c_sends_every_vehicle_to_hold() {
 
 #[test]
 fn px4_hold_all_holds_the_rest_when_one_is_lost() {
-    let Some(ap) = Autopilots::start(Flavour::Px4, 3, 1.0) else {
-        return;
-    };
-    let f = fly(
+    let Some((_ap, f)) = fly_fresh(
+        Flavour::Px4,
         "px4-hold-all",
-        &ap,
         "on_vehicle_lost = \"hold_all\"",
         &[],
         |_, ap| {
             sleep_then(6.0);
             ap.kill(2);
         },
-    );
+    ) else {
+        return;
+    };
     assert_eq!(f.code, Some(1), "a lost vehicle ends the flight: {}", f.log);
     all_say(
         &f,
@@ -324,20 +353,19 @@ fn px4_hold_all_holds_the_rest_when_one_is_lost() {
 
 #[test]
 fn ardupilot_land_all_lands_the_rest_when_one_is_lost() {
-    let Some(ap) = Autopilots::start(Flavour::ArduPilot, 3, 1.0) else {
-        return;
-    };
     let t0 = Instant::now();
-    let f = fly(
+    let Some((_ap, f)) = fly_fresh(
+        Flavour::ArduPilot,
         "ardupilot-land-all",
-        &ap,
         "on_vehicle_lost = \"land_all\"",
         &[],
         |_, ap| {
             sleep_then(6.0);
             ap.kill(0);
         },
-    );
+    ) else {
+        return;
+    };
     eprintln!("land_all flight: {:.0} s wall", t0.elapsed().as_secs_f64());
     assert_eq!(f.code, Some(1), "a lost vehicle ends the flight: {}", f.log);
     all_say(

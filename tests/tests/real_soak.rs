@@ -5,6 +5,7 @@
 //! 50 Hz, the timing is judged window by window, and the bundled SITL predicts the same soak.
 
 use integration_tests::autopilots::Autopilots;
+use integration_tests::scratch::Scratch;
 use integration_tests::{companion_binary, repo_path};
 use proto::autopilot::Flavour;
 use std::path::Path;
@@ -33,7 +34,7 @@ const ATTEMPTS: usize = 2;
 
 #[test]
 fn px4_soak_turns_safely_and_keeps_its_streams() {
-    let dir = std::env::temp_dir().join(format!("vshape-real-soak-{}", std::process::id()));
+    let dir = Scratch::new("vshape-real-soak", "px4");
     let mut attempt = 0;
     let (o, text) = loop {
         attempt += 1;

@@ -7,13 +7,14 @@ use companion::timing::WindowReport;
 use companion::timing::verdict::{Check, Verdict};
 use integration_tests::flights::options;
 use integration_tests::repo_path;
+use integration_tests::scratch::Scratch;
 use proto::Scenario;
 use proto::autopilot::Flavour;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Duration;
 
 /// Soak course, 2 minutes of formation flight, vehicles set up by `sitl`.
-fn soak(name: &str, sitl: impl FnOnce(&mut SitlOptions)) -> (FlyReport, PathBuf) {
+fn soak(name: &str, sitl: impl FnOnce(&mut SitlOptions)) -> (FlyReport, Scratch) {
     let sc = Scenario::load(&repo_path("configs/soak.toml")).unwrap();
     let mut o = SitlOptions::new(Flavour::Px4);
     sitl(&mut o);

@@ -2,6 +2,7 @@
 //! frame of it back.
 
 use companion::fly::{FlyOptions, SitlOptions, fly};
+use integration_tests::scratch::Scratch;
 use integration_tests::{python_venv, repo_path};
 use proto::Scenario;
 use proto::autopilot::Flavour;
@@ -39,12 +40,11 @@ fn pymavlink_reads_the_flight_tlog() {
         return;
     };
     let sc = Scenario::load(&repo_path("configs/narrow-passage.toml")).unwrap();
-    let out = std::env::temp_dir().join(format!("tlog-test-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let out = Scratch::new("tlog-test", "flight");
     let mut sitl = SitlOptions::new(Flavour::Px4);
     sitl.lockstep = true;
     let rt = tokio::runtime::Runtime::new().unwrap();
-    let mut o = FlyOptions::new(sc, 1, out.clone());
+    let mut o = FlyOptions::new(sc, 1, out.to_path_buf());
     o.sitl = Some(sitl);
     let r = rt.block_on(fly(o)).unwrap();
     assert!(r.summary.reached_goal);

@@ -1,7 +1,7 @@
 //! The sockets under a flight or a monitor. Every `udpout` link shares one local socket (per
-//! bind address): a burst of telemetry from a hundred vehicles is then one reader's wake-up
-//! and a few `recvmmsg` calls instead of a hundred tasks woken, and a step's set-points leave
-//! in a few `sendmmsg` calls. A datagram's link is told by its source address, which for a
+//! bind address): a burst of telemetry from a hundred vehicles is then one wake-up of the
+//! flight's task and a few `recvmmsg` calls instead of a hundred tasks woken, and a step's
+//! set-points leave in a few `sendmmsg` calls. A datagram's link is told by its source address, which for a
 //! `udpout` link is the configured one; anything else goes to the socket's first link, whose
 //! routing refuses it as it refused a stranger before. A `udpin` link keeps its own socket,
 //! bound where the scenario says.

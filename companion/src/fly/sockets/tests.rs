@@ -162,3 +162,47 @@ async fn reading_until_a_short_batch_loses_nothing() {
         .collect();
     assert_eq!(seq, (0..next).collect::<Vec<_>>());
 }
+
+/// Two sockets, a shared `udpout` one and a `udpin` one, each sent more than a batch at a
+/// time: the inbox hands out every datagram once, each socket's in the order sent, and takes
+/// turns between the sockets rather than emptying one first.
+#[tokio::test]
+async fn the_inbox_reads_every_socket_in_turn_and_loses_nothing() {
+    let peer = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let inbound = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let listen = inbound.local_addr().unwrap();
+    drop(inbound);
+    let endpoints = [
+        Endpoint::UdpOut(peer.local_addr().unwrap()),
+        Endpoint::UdpIn(listen),
+    ];
+    let sockets = Sockets::bind(&endpoints, false).await.unwrap();
+    assert_eq!(sockets.socks.len(), 2);
+    let ours: SocketAddr = sockets.local_addr(0).parse().unwrap();
+    let other = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let n = 3 * RECV_BATCH as u16;
+    for k in 0..n {
+        peer.send_to(&k.to_le_bytes(), ours).unwrap();
+        other.send_to(&k.to_le_bytes(), listen).unwrap();
+    }
+    let clock = Clock::Wall {
+        start: Instant::now(),
+    };
+    let mut inbox = sockets.inbox(&clock);
+    let mut got: [Vec<u16>; 2] = [Vec::new(), Vec::new()];
+    let mut first_switch = None;
+    for k in 0..2 * n as usize {
+        let d = next(&mut inbox).await;
+        if d.link == 1 && first_switch.is_none() {
+            first_switch = Some(k);
+        }
+        got[d.link].push(u16::from_le_bytes([d.bytes[0], d.bytes[1]]));
+    }
+    assert_eq!(got[0], (0..n).collect::<Vec<_>>());
+    assert_eq!(got[1], (0..n).collect::<Vec<_>>());
+    // The second socket's first datagram came after at most one batch of the first's.
+    assert!(
+        first_switch.is_some_and(|k| k <= RECV_BATCH),
+        "{first_switch:?}"
+    );
+}
