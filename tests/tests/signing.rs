@@ -147,7 +147,7 @@ fn forgers_without_the_key_and_replayers_change_nothing_and_are_counted() {
 #[test]
 fn a_vehicle_with_another_key_is_named_at_the_start() {
     let sc = narrow_passage();
-    let (mut o, _) = options("other-key", sc, signed(Flavour::ArduPilot), false);
+    let (mut o, _out) = options("other-key", sc, signed(Flavour::ArduPilot), false);
     o.signing_key = Some(key(0x11));
     let r = fly_in_memory_with(&o, Hooks::default()).unwrap();
     let Outcome::Failed(why) = &r.outcome else {
