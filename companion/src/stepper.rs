@@ -188,7 +188,7 @@ impl Stepper {
                         self.goal,
                         Some(&mut self.sightings[i]),
                     );
-                    if let Some(safety) = &self.safety {
+                    if let Some(safety) = &mut self.safety {
                         self.positions.clear();
                         self.positions.extend(states.iter().map(|s| s.p));
                         c.u = safety.apply_one(i, &self.positions, c.u, &self.world);

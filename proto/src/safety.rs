@@ -15,7 +15,7 @@
 
 use crate::geom::{TINY, Vec2, pair_fallback, saturate};
 use crate::grid::pairs_within;
-use crate::world::{Gate, World};
+use crate::world::{Gate, Sightings, World};
 
 /// Sweeps over all constraints per step, at most; they stop once none is violated.
 const SWEEPS: usize = 24;
@@ -38,6 +38,9 @@ pub struct SafetyFilter {
 pub struct Safety {
     pub filter: SafetyFilter,
     pairs: Vec<(usize, usize)>,
+    /// Each UAV's sightings of the polygons: every sweep, and the next step, look from nearly
+    /// the same place.
+    sightings: Vec<Sightings>,
 }
 
 impl Safety {
@@ -45,6 +48,7 @@ impl Safety {
         Self {
             filter,
             pairs: Vec::new(),
+            sightings: Vec::new(),
         }
     }
 
@@ -60,7 +64,9 @@ impl Safety {
     /// Filters every UAV's command `u[i]` for UAVs at `p[i]` moving at the same time.
     pub fn apply(&mut self, p: &[Vec2], u: &mut [Vec2], world: &World) {
         let f = self.filter;
+        let clear = self.obstacle_range();
         pairs_within(p, self.pair_range(), &mut self.pairs);
+        let seen = one_each(&mut self.sightings, p.len());
         for _ in 0..SWEEPS {
             let mut violated = false;
             for &(i, j) in &self.pairs {
@@ -74,9 +80,9 @@ impl Safety {
                     u[j] -= half;
                 }
             }
-            for (ui, &pi) in u.iter_mut().zip(p) {
+            for ((ui, &pi), seen) in u.iter_mut().zip(p).zip(seen.iter_mut()) {
                 let before = *ui;
-                *ui = self.keep_clear(pi, *ui, world);
+                *ui = keep_clear(f, clear, pi, *ui, world, seen);
                 violated |= *ui != before;
             }
             if !violated {
@@ -90,9 +96,11 @@ impl Safety {
 
     /// Filters UAV `i`'s command alone, the others taken as standing at `p` (the sequential
     /// update, where the others have moved already or move later).
-    pub fn apply_one(&self, i: usize, p: &[Vec2], mut u: Vec2, world: &World) -> Vec2 {
+    pub fn apply_one(&mut self, i: usize, p: &[Vec2], mut u: Vec2, world: &World) -> Vec2 {
         let f = self.filter;
         let range = self.pair_range();
+        let clear = self.obstacle_range();
+        let seen = &mut one_each(&mut self.sightings, p.len())[i];
         for _ in 0..SWEEPS {
             for j in 0..p.len() {
                 if j == i || (p[i] - p[j]).norm() >= range {
@@ -105,23 +113,38 @@ impl Safety {
                     u += n * (min - s);
                 }
             }
-            u = self.keep_clear(p[i], u, world);
+            u = keep_clear(f, clear, p[i], u, world, seen);
         }
         saturate(u, f.v_max)
     }
+}
 
-    fn keep_clear(&self, p: Vec2, mut u: Vec2, world: &World) -> Vec2 {
-        let f = self.filter;
-        world.for_each_sensed(p, self.obstacle_range(), Gate::Strict, None, |b| {
-            let n = b.outward();
-            let min = -(b.signed_distance() - f.clearance) / f.tau;
-            let s = n.dot(&u);
-            if s < min {
-                u += n * (min - s);
-            }
-        });
-        u
+/// The sightings, one per UAV at least.
+fn one_each(sightings: &mut Vec<Sightings>, n: usize) -> &mut [Sightings] {
+    if sightings.len() < n {
+        sightings.resize_with(n, Sightings::default);
     }
+    sightings
+}
+
+/// `u` with every obstacle within `range` of `p` kept at the filter's clearance.
+fn keep_clear(
+    f: SafetyFilter,
+    range: f64,
+    p: Vec2,
+    mut u: Vec2,
+    world: &World,
+    seen: &mut Sightings,
+) -> Vec2 {
+    world.for_each_sensed(p, range, Gate::Strict, Some(seen), |b| {
+        let n = b.outward();
+        let min = -(b.signed_distance() - f.clearance) / f.tau;
+        let s = n.dot(&u);
+        if s < min {
+            u += n * (min - s);
+        }
+    });
+    u
 }
 
 /// Unit vector from UAV j to UAV i and their distance (a fixed direction when coincident).
@@ -208,7 +231,7 @@ mod tests {
 
     #[test]
     fn a_uav_flying_at_a_wall_stops_short_of_it() {
-        let s = filter();
+        let mut s = filter();
         let w = World::new(narrow_passage(0.7));
         // In the corridor (y from 3.15 to 3.85), flying straight at the lower wall.
         let mut p = v2(12.0, 3.5);
