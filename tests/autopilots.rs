@@ -69,6 +69,10 @@ impl Instance {
     }
 }
 
+/// How many times a test flies when an autopilot's own simulation fails under it
+/// ([`Autopilots::own_fault`]).
+pub const ATTEMPTS: usize = 2;
+
 pub struct Autopilots {
     pub flavour: Flavour,
     pub instances: Vec<Instance>,
@@ -130,7 +134,7 @@ impl Autopilots {
             .arg(r#". "$0" "$@"; wait"#)
             .arg(&script)
             .arg(n.to_string())
-            .arg(work.path());
+            .arg(&*work);
         if flavour == Flavour::ArduPilot {
             cmd.arg(ARDUPILOT_BASE_PORT.to_string())
                 .arg(speedup.to_string());

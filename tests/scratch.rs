@@ -26,10 +26,6 @@ impl Scratch {
             .unwrap_or_else(|e| panic!("cannot make {}: {e}", s.0.display()));
         s
     }
-
-    pub fn path(&self) -> &Path {
-        &self.0
-    }
 }
 
 impl Deref for Scratch {

@@ -176,9 +176,7 @@ impl Stepper {
                 commands.clear();
                 let leader = leader_index(states.len());
                 let mut frame = self.controller.frame(states, self.goal);
-                if self.sightings.len() < states.len() {
-                    self.sightings.resize_with(states.len(), Sightings::default);
-                }
+                Sightings::one_each(&mut self.sightings, states.len());
                 for i in 0..states.len() {
                     let mut c = self.controller.command_in(
                         i,

@@ -183,7 +183,7 @@ pub struct Controller {
     positions: Vec<Vec2>,
     neighbours: Vec<usize>,
     /// Each UAV's sightings of the polygons for [`Controller::commands`], by UAV index: most
-    /// steps then look at one edge of each polygon in range instead of all of them.
+    /// steps then look at a few edges of each polygon in range instead of all of them.
     sightings: Vec<Sightings>,
 }
 
@@ -226,10 +226,11 @@ impl Controller {
         }
         let mut nb = std::mem::take(&mut self.neighbours);
         let mut seen = std::mem::take(&mut self.sightings);
-        if seen.len() < states.len() {
-            seen.resize_with(states.len(), Sightings::default);
-        }
-        for (i, seen) in seen.iter_mut().enumerate().take(states.len()) {
+        for (i, seen) in Sightings::one_each(&mut seen, states.len())
+            .iter_mut()
+            .enumerate()
+            .take(states.len())
+        {
             if gated {
                 self.grid.neighbours(
                     &self.positions,

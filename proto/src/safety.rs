@@ -66,7 +66,7 @@ impl Safety {
         let f = self.filter;
         let clear = self.obstacle_range();
         pairs_within(p, self.pair_range(), &mut self.pairs);
-        let seen = one_each(&mut self.sightings, p.len());
+        let seen = Sightings::one_each(&mut self.sightings, p.len());
         for _ in 0..SWEEPS {
             let mut violated = false;
             for &(i, j) in &self.pairs {
@@ -100,7 +100,7 @@ impl Safety {
         let f = self.filter;
         let range = self.pair_range();
         let clear = self.obstacle_range();
-        let seen = &mut one_each(&mut self.sightings, p.len())[i];
+        let seen = &mut Sightings::one_each(&mut self.sightings, p.len())[i];
         for _ in 0..SWEEPS {
             for j in 0..p.len() {
                 if j == i || (p[i] - p[j]).norm() >= range {
@@ -117,14 +117,6 @@ impl Safety {
         }
         saturate(u, f.v_max)
     }
-}
-
-/// The sightings, one per UAV at least.
-fn one_each(sightings: &mut Vec<Sightings>, n: usize) -> &mut [Sightings] {
-    if sightings.len() < n {
-        sightings.resize_with(n, Sightings::default);
-    }
-    sightings
 }
 
 /// `u` with every obstacle within `range` of `p` kept at the filter's clearance.

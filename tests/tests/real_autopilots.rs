@@ -8,7 +8,7 @@
 //! pair closer than r_a after the start, a formation time within 1.5x the offline run's, and
 //! every vehicle in its hold mode (or landed) at the end.
 
-use integration_tests::autopilots::{ARDUPILOT_BASE_PORT, Autopilots};
+use integration_tests::autopilots::{ARDUPILOT_BASE_PORT, ATTEMPTS, Autopilots};
 use integration_tests::scratch::Scratch;
 use integration_tests::{companion_binary, repo_path};
 use proto::autopilot::Flavour;
@@ -70,9 +70,6 @@ fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
     std::fs::write(&file, text).unwrap();
     file
 }
-
-/// How many times a flight is flown when an autopilot's own simulation fails under it.
-const ATTEMPTS: usize = 2;
 
 /// [`fly`] against three fresh instances of `flavour`, flown once more on fresh ones when an
 /// autopilot reported a fault of its own simulation ([`Autopilots::own_fault`]: on a busy

@@ -4,7 +4,7 @@
 //! must show: the turn is safe (no pair inside r_a, no wall), the positions come at the asked
 //! 50 Hz, the timing is judged window by window, and the bundled SITL predicts the same soak.
 
-use integration_tests::autopilots::Autopilots;
+use integration_tests::autopilots::{ATTEMPTS, Autopilots};
 use integration_tests::scratch::Scratch;
 use integration_tests::{companion_binary, repo_path};
 use proto::autopilot::Flavour;
@@ -28,9 +28,6 @@ fn soak(out: &Path, extra: &[&str]) -> std::process::Output {
         .output()
         .expect("run companion")
 }
-
-/// How many times the soak is flown when an autopilot's own simulation fails under it.
-const ATTEMPTS: usize = 2;
 
 #[test]
 fn px4_soak_turns_safely_and_keeps_its_streams() {

@@ -512,10 +512,7 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
             sleep.as_mut().reset(wake);
         }
         tokio::select! {
-            r = inbox.fill() => match r {
-                Ok(()) => hand_over(&mut inbox, &mut core, &mut trigger),
-                Err(e) => tracing::debug!(error = %e, "receive failed"),
-            },
+            _ = inbox.fill() => hand_over(&mut inbox, &mut core, &mut trigger),
             _ = &mut sleep => {
                 core.handle_timeout(clock.now());
             }

@@ -132,17 +132,14 @@ impl Sockets {
     pub fn inbox(&self, clock: &Clock) -> Inbox {
         Inbox {
             socks: self.socks.clone(),
-            readers: self.readers(),
+            readers: self
+                .demux
+                .iter()
+                .map(|d| Reader::new(d.clone(), self.stamp))
+                .collect(),
             clock: clock.clone(),
             current: 0,
         }
-    }
-
-    fn readers(&self) -> Vec<Reader> {
-        self.demux
-            .iter()
-            .map(|d| Reader::new(d.clone(), self.stamp))
-            .collect()
     }
 
     /// Sends `batch` in order, consecutive datagrams of one socket a system call at a time
@@ -406,9 +403,10 @@ impl Inbox {
         self.readers.iter().any(Reader::pending)
     }
 
-    /// Waits until a socket holds datagrams, then reads a batch of them for [`Inbox::next`].
-    /// Nothing is lost when the wait is dropped. Call it only when nothing is pending.
-    pub async fn fill(&mut self) -> std::io::Result<()> {
+    /// Waits until a socket holds datagrams, then reads a batch of them for [`Inbox::next`];
+    /// a failed read is logged and brings nothing. Nothing is lost when the wait is dropped.
+    /// Call it only when nothing is pending.
+    pub async fn fill(&mut self) {
         let n = self.socks.len();
         let start = (self.current + 1) % n.max(1);
         let (socks, readers, clock) = (&self.socks, &mut self.readers, &self.clock);
@@ -433,14 +431,11 @@ impl Inbox {
         })
         .await;
         match r {
-            Ok(k) => {
-                self.current = k;
-                Ok(())
-            }
+            Ok(k) => self.current = k,
             Err(e) => {
                 // An ICMP "port unreachable" for an earlier send: not fatal, but do not spin.
+                tracing::debug!(error = %e, "receive failed");
                 tokio::time::sleep(Duration::from_millis(1)).await;
-                Err(e)
             }
         }
     }

@@ -95,11 +95,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         }
         let wake = deadline.min(end);
         tokio::select! {
-            r = inbox.fill() => {
-                if let Err(e) = r {
-                    tracing::debug!(error = %e, "receive failed");
-                }
-            }
+            _ = inbox.fill() => {}
             _ = tokio::time::sleep_until(clock.wake_at(wake).into()) => {
                 core.handle_timeout(clock.now());
             }

@@ -174,6 +174,14 @@ pub struct Sightings {
 }
 
 impl Sightings {
+    /// `sightings`, grown to one per UAV for `n` UAVs at least.
+    pub fn one_each(sightings: &mut Vec<Sightings>, n: usize) -> &mut [Sightings] {
+        if sightings.len() < n {
+            sightings.resize_with(n, Sightings::default);
+        }
+        sightings
+    }
+
     fn closest(&mut self, obstacle: usize, poly: &Polygon, p: Vec2) -> Boundary {
         if self.seen.len() <= obstacle {
             self.seen.resize_with(obstacle + 1, Sighting::default);

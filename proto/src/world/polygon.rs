@@ -185,18 +185,18 @@ impl Polygon {
     }
 
     pub(super) fn closest(&self, p: Vec2) -> Boundary {
-        self.search(p, 0..self.segments.len(), |_, _| {})
+        self.search(p, 0..self.segments.len(), |_| {})
             .boundary(p, self.contains(p))
     }
 
     /// The closest point to `p` of the edges `edges` (ascending); the first edge nearest
-    /// wins. `each` hears every edge's squared distance.
+    /// wins. `each` hears every edge's squared distance, in turn.
     #[inline(always)]
     fn search(
         &self,
         p: Vec2,
         edges: impl Iterator<Item = usize>,
-        mut each: impl FnMut(usize, f64),
+        mut each: impl FnMut(f64),
     ) -> Search {
         let mut s = Search {
             best: f64::INFINITY,
@@ -207,7 +207,7 @@ impl Polygon {
             let e = &self.segments[k];
             let c = closest_on_edge(p, e.a, e.ab, e.inv_len2);
             let d = (p - c).norm_squared();
-            each(k, d);
+            each(d);
             if d < s.best {
                 s.best = d;
                 s.point = c;

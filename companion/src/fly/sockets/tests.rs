@@ -6,15 +6,14 @@ use super::*;
 /// The inbox's next datagram, kept, waiting for one where none is read yet (a hang guard
 /// only: every datagram a test waits for is already sent).
 async fn next(inbox: &mut Inbox) -> Datagram {
-    let guard = Duration::from_secs(30);
+    let until = tokio::time::Instant::now() + Duration::from_secs(30);
     loop {
         if let Some(d) = inbox.next() {
             return d.to_owned();
         }
-        tokio::time::timeout(guard, inbox.fill())
+        tokio::time::timeout_at(until, inbox.fill())
             .await
-            .expect("a sent datagram wakes the inbox")
-            .unwrap();
+            .expect("a sent datagram reaches the inbox");
     }
 }
 

@@ -65,11 +65,11 @@ impl Polygon {
         distances: &mut Vec<f64>,
     ) -> Boundary {
         if seen.holds(self, p) {
-            let s = self.search(p, seen.candidates.iter().copied(), |_, _| {});
+            let s = self.search(p, seen.candidates.iter().copied(), |_| {});
             return s.boundary(p, seen.inside);
         }
         distances.clear();
-        let s = self.search(p, 0..self.segments.len(), |_, d| distances.push(d));
+        let s = self.search(p, 0..self.segments.len(), |d| distances.push(d));
         let inside = self.contains(p);
         let d1 = s.best.sqrt();
         let margin = MARGIN * (1.0 + p.x.abs().max(p.y.abs()) + d1);
