@@ -39,6 +39,13 @@ fn key(cx: i32, cy: i32) -> u64 {
     (bias(cx) << 32) | bias(cy)
 }
 
+/// The cell of a [`key`].
+#[inline]
+fn unkey(k: u64) -> (i32, i32) {
+    let unbias = |b: u64| (b as i64 + i32::MIN as i64) as i32;
+    (unbias(k >> 32), unbias(k & 0xffff_ffff))
+}
+
 impl NeighbourGrid {
     /// A grid for queries up to `radius`. The cell is a hair larger than the radius so a
     /// rounding error in `floor` can never put a neighbour two cells away.
@@ -124,6 +131,63 @@ impl NeighbourGrid {
         }
         out.sort_unstable();
     }
+
+    /// Calls `f(i, j, distance)` once for every pair `i < j` closer than `radius` (strictly),
+    /// in no particular order. Each cell meets itself and the four cells after it (one above,
+    /// three in the next column), so a pair is looked at once, where a query per point looks
+    /// at it twice and sorts. The distance is the brute force's `|p_i - p_j|`, bit for bit.
+    /// `radius` must not exceed the grid's.
+    pub fn for_each_pair(&self, radius: f64, mut f: impl FnMut(usize, usize, f64)) {
+        let far = radius * radius * (1.0 + 1e-9);
+        let mut meet = |a: &Entry, b: &Entry| {
+            let d = b.p - a.p;
+            if d.x * d.x + d.y * d.y > far {
+                return;
+            }
+            let n = d.norm();
+            if n < radius {
+                let (i, j) = (a.index as usize, b.index as usize);
+                f(i.min(j), i.max(j), n);
+            }
+        };
+        let run = |column: i32, rows: std::ops::RangeInclusive<i32>| {
+            let mut cells = rows.filter_map(|cy| self.cells.get(&key(column, cy)));
+            let first = cells.next()?;
+            let last = cells.next_back().unwrap_or(first);
+            Some(&self.entries[first.0 as usize..last.1 as usize])
+        };
+        let mut start = 0;
+        while start < self.entries.len() {
+            let k = self.entries[start].key;
+            let end = self.entries[start..]
+                .iter()
+                .position(|e| e.key != k)
+                .map_or(self.entries.len(), |n| start + n);
+            let here = &self.entries[start..end];
+            let (cx, cy) = unkey(k);
+            for (n, a) in here.iter().enumerate() {
+                for b in &here[n + 1..] {
+                    meet(a, b);
+                }
+            }
+            let above = run(cx, cy.saturating_add(1)..=cy.saturating_add(1));
+            // A saturated coordinate is its own neighbour: that cell was met above already.
+            let next = (cx != i32::MAX)
+                .then(|| run(cx + 1, cy.saturating_sub(1)..=cy.saturating_add(1)))
+                .flatten();
+            for other in [above, next].into_iter().flatten() {
+                if std::ptr::eq(other.as_ptr(), here.as_ptr()) {
+                    continue;
+                }
+                for a in here {
+                    for b in other {
+                        meet(a, b);
+                    }
+                }
+            }
+            start = end;
+        }
+    }
 }
 
 /// The brute-force reference the grid must agree with.
@@ -151,11 +215,8 @@ pub fn pairs_within(positions: &[Vec2], radius: f64, out: &mut Vec<(usize, usize
     }
     let mut grid = NeighbourGrid::new(radius);
     grid.rebuild(positions);
-    let mut nb = Vec::new();
-    for i in 0..positions.len() {
-        grid.neighbours(positions, i, radius, Gate::Strict, &mut nb);
-        out.extend(nb.iter().filter(|&&j| j > i).map(|&j| (i, j)));
-    }
+    grid.for_each_pair(radius, |i, j, _| out.push((i, j)));
+    out.sort_unstable();
 }
 
 /// Smallest distance between any two points (infinite for fewer than two).
@@ -176,14 +237,8 @@ pub fn min_pair_distance(positions: &[Vec2], hint_radius: f64) -> f64 {
     // and fall back to brute force only when no pair is that close.
     let mut grid = NeighbourGrid::new(hint_radius);
     grid.rebuild(positions);
-    let mut nb = Vec::new();
     let mut m = f64::INFINITY;
-    for i in 0..positions.len() {
-        grid.neighbours(positions, i, hint_radius, Gate::Strict, &mut nb);
-        for &j in &nb {
-            m = m.min((positions[i] - positions[j]).norm());
-        }
-    }
+    grid.for_each_pair(hint_radius, |_, _, d| m = m.min(d));
     if m.is_finite() { m } else { brute(positions) }
 }
 
@@ -213,6 +268,21 @@ mod tests {
         assert!(out.is_empty());
     }
 
+    /// Every pair closer than `radius`, ascending, and the closest distance, by a double loop.
+    fn brute_pairs(ps: &[Vec2], radius: f64) -> (Vec<(usize, usize)>, f64) {
+        let (mut pairs, mut m) = (Vec::new(), f64::INFINITY);
+        for i in 0..ps.len() {
+            for j in i + 1..ps.len() {
+                let d = (ps[i] - ps[j]).norm();
+                m = m.min(d);
+                if d < radius {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        (pairs, m)
+    }
+
     #[test]
     fn pairs_and_min_distance_agree_with_brute_force_for_large_n() {
         let ps: Vec<Vec2> = (0..300)
@@ -225,17 +295,7 @@ mod tests {
             .collect();
         let mut pairs = Vec::new();
         pairs_within(&ps, 0.5, &mut pairs);
-        let mut brute = Vec::new();
-        let mut m = f64::INFINITY;
-        for i in 0..ps.len() {
-            for j in i + 1..ps.len() {
-                let d = (ps[i] - ps[j]).norm();
-                m = m.min(d);
-                if d < 0.5 {
-                    brute.push((i, j));
-                }
-            }
-        }
+        let (brute, m) = brute_pairs(&ps, 0.5);
         assert_eq!(pairs, brute);
         assert_eq!(min_pair_distance(&ps, 2.0), m);
         assert_eq!(min_pair_distance(&ps, 1e-6), m);
@@ -261,6 +321,31 @@ mod tests {
                 g.neighbours(&ps, i, 2.0, gate, &mut out);
                 prop_assert_eq!(&out, &neighbours_brute_force(&ps, i, 2.0, gate));
             }
+        }
+
+        /// Pairs from the grid's half stencil are the brute force's, in its order, with its
+        /// closest distance bit for bit: crowded clusters, lattices with pairs at exactly the
+        /// radius, and far-apart points in cells at the ends of the coordinate range.
+        #[test]
+        fn grid_pairs_equal_brute_force(
+            pts in prop::collection::vec((-12.0f64..12.0, -12.0f64..12.0), 65..160),
+            snap in any::<bool>(),
+            far in any::<bool>(),
+        ) {
+            let mut ps: Vec<Vec2> = pts
+                .iter()
+                .map(|&(x, y)| if snap { v2((x * 2.0).round() / 2.0, (y * 2.0).round() / 2.0) } else { v2(x, y) })
+                .collect();
+            if far {
+                ps[0] = v2(1e300, -1e300);
+                ps[1] = v2(1e300, 1e300);
+                ps[2] = v2(-1e300, 1e300);
+            }
+            let (brute, m) = brute_pairs(&ps, 2.0);
+            let mut pairs = Vec::new();
+            pairs_within(&ps, 2.0, &mut pairs);
+            prop_assert_eq!(&pairs, &brute);
+            prop_assert_eq!(min_pair_distance(&ps, 2.0).to_bits(), m.to_bits());
         }
     }
 }
