@@ -216,9 +216,11 @@ pub fn serialize(out: &mut Vec<u8>, header: MavHeader, msg: &MavMessage) {
     out.extend_from_slice(&sum.to_le_bytes());
 }
 
-/// One MAVLink 2 frame as its own buffer.
+/// One MAVLink 2 frame as its own buffer, with room for the largest frame: [`serialize`]
+/// writes the payload into 255 bytes before cutting it, and a signature may follow, so a
+/// smaller buffer would be grown once or twice for every frame.
 pub fn frame(header: MavHeader, msg: &MavMessage) -> Vec<u8> {
-    let mut v = Vec::with_capacity(64);
+    let mut v = Vec::with_capacity(MAX_FRAME);
     serialize(&mut v, header, msg);
     v
 }
