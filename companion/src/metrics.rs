@@ -1,7 +1,7 @@
 //! Run metrics, one definition for offline runs and flights (see docs/metrics.md).
 
 use proto::grid::{min_pair_distance, pairs_within};
-use proto::{FormationFrame, Params, UavState, Vec2, World};
+use proto::{FormationFrame, Params, Sightings, UavState, Vec2, World};
 use serde::{Deserialize, Serialize};
 
 /// Metrics of one sample (one row of metrics.csv).
@@ -131,6 +131,8 @@ pub struct MetricsAccumulator {
     pairs_in_contact: Vec<(usize, usize)>,
     inside_obstacle: Vec<bool>,
     scratch_pairs: Vec<(usize, usize)>,
+    /// Each UAV's sightings of the polygons, for its clearance at every sample.
+    sightings: Vec<Sightings>,
 }
 
 impl MetricsAccumulator {
@@ -152,6 +154,7 @@ impl MetricsAccumulator {
             pairs_in_contact: Vec::new(),
             inside_obstacle: Vec::new(),
             scratch_pairs: Vec::new(),
+            sightings: Vec::new(),
         }
     }
 
@@ -185,8 +188,9 @@ impl MetricsAccumulator {
                 .count() as u64;
         }
         std::mem::swap(&mut self.pairs_in_contact, &mut self.scratch_pairs);
-        for (i, p) in positions.iter().enumerate() {
-            let clearance = world.clearance(*p);
+        let seen = Sightings::one_each(&mut self.sightings, positions.len());
+        for (i, (p, seen)) in positions.iter().zip(seen).enumerate() {
+            let clearance = world.clearance_seen(*p, Some(seen));
             self.min_clearance = self.min_clearance.min(clearance);
             let inside = clearance < 0.0;
             if inside && !self.inside_obstacle[i] && after_start {

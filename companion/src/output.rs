@@ -124,7 +124,7 @@ impl RunWriter {
                 push_f64(line, x);
             }
             if let Some(c) = commands.get(i) {
-                line.push_str(&c.terms.active_letters());
+                c.terms.push_active_letters(line);
             }
             line.push('\n');
             self.trajectory.write_all(line.as_bytes())?;

@@ -88,9 +88,9 @@ impl Terms {
         self.formation + self.goal + self.obstacle + self.collision + self.reconfiguration
     }
 
-    /// Letters of the active behaviours, in the fixed order f, g, o, c, r (e.g. "for").
-    pub fn active_letters(&self) -> String {
-        let mut s = String::with_capacity(5);
+    /// Appends the letters of the active behaviours to `out`, in the fixed order f, g, o, c, r
+    /// (e.g. "for"): into the trajectory row itself, with no string of its own per UAV and step.
+    pub fn push_active_letters(&self, out: &mut String) {
         for (c, t) in [
             ('f', self.formation),
             ('g', self.goal),
@@ -99,10 +99,9 @@ impl Terms {
             ('r', self.reconfiguration),
         ] {
             if is_active(t) {
-                s.push(c);
+                out.push(c);
             }
         }
-        s
     }
 
     pub fn reconfiguration_active(&self) -> bool {

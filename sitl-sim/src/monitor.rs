@@ -36,6 +36,8 @@ pub struct Monitor {
     min_clearance: f64,
     /// Scratch: the candidate pairs of the last check.
     candidates: Vec<(usize, usize)>,
+    /// Each vehicle's sightings of the polygons, for its clearance at every check.
+    sightings: Vec<proto::Sightings>,
 }
 
 impl Default for Monitor {
@@ -53,6 +55,7 @@ impl Monitor {
             min_pair: f64::INFINITY,
             min_clearance: f64::INFINITY,
             candidates: Vec::new(),
+            sightings: Vec::new(),
         }
     }
 
@@ -73,11 +76,12 @@ impl Monitor {
     /// Looks at every vehicle's formation-frame position `(x, y, height)` at time `t`.
     pub fn check(&mut self, t: Duration, pos: &[[f64; 3]], world: &World, r_a: f64) {
         let ts = t.as_secs_f64();
-        for (i, p) in pos.iter().enumerate() {
+        let seen = proto::Sightings::one_each(&mut self.sightings, pos.len());
+        for (i, (p, seen)) in pos.iter().zip(seen).enumerate() {
             let c = if world.obstacles.is_empty() {
                 f64::INFINITY
             } else {
-                world.clearance(v2(p[0], p[1]))
+                world.clearance_seen(v2(p[0], p[1]), Some(seen))
             };
             self.min_clearance = self.min_clearance.min(c);
             let inside = world.inside_any(v2(p[0], p[1]));

@@ -141,10 +141,7 @@ impl World {
             if o.surely_beyond(p, r_s) {
                 continue;
             }
-            let b = match (o, seen.as_deref_mut()) {
-                (Obstacle::Polygon(poly), Some(s)) => s.closest(k, poly, p),
-                _ => o.closest(p),
-            };
+            let b = closest(k, o, p, seen.as_deref_mut());
             if b.inside || gate.admits(b.distance, r_s) {
                 f(&b);
             }
@@ -157,10 +154,25 @@ impl World {
 
     /// Signed distance to the nearest obstacle boundary (negative inside one); infinite without obstacles.
     pub fn clearance(&self, p: Vec2) -> f64 {
+        self.clearance_seen(p, None)
+    }
+
+    /// [`World::clearance`] with a UAV's sightings of the polygons, if kept: the same bits,
+    /// fewer edges looked at, for a caller that asks after every UAV at every step.
+    pub fn clearance_seen(&self, p: Vec2, mut seen: Option<&mut Sightings>) -> f64 {
         self.obstacles
             .iter()
-            .map(|o| o.closest(p).signed_distance())
+            .enumerate()
+            .map(|(k, o)| closest(k, o, p, seen.as_deref_mut()).signed_distance())
             .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Obstacle `k`'s closest boundary point to `p`, from the UAV's sightings where kept.
+fn closest(k: usize, o: &Obstacle, p: Vec2, seen: Option<&mut Sightings>) -> Boundary {
+    match (o, seen) {
+        (Obstacle::Polygon(poly), Some(s)) => s.closest(k, poly, p),
+        _ => o.closest(p),
     }
 }
 
@@ -323,6 +335,29 @@ mod tests {
             Polygon::new(vec![v2(0.0, f64::NAN), v2(1.0, 0.0), v2(2.0, 1.0)]),
             Err(PolygonError::NotFinite)
         );
+    }
+
+    /// A walk through the passage and into a wall, with a circle beside it: every clearance
+    /// from kept sightings is the full search's, bit for bit.
+    #[test]
+    fn clearance_from_sightings_is_the_full_searchs() {
+        let mut obstacles = narrow_passage(0.7);
+        obstacles.push(Obstacle::Circle {
+            center: v2(5.0, 5.0),
+            radius: 0.5,
+        });
+        let w = World::new(obstacles);
+        let mut seen = Sightings::default();
+        for k in 0..4000 {
+            let t = k as f64 * 0.01;
+            let p = v2(-12.0 + t, 3.5 + 0.6 * (0.7 * t).sin());
+            let full = w.clearance(p);
+            assert_eq!(
+                w.clearance_seen(p, Some(&mut seen)).to_bits(),
+                full.to_bits(),
+                "at {p:?}"
+            );
+        }
     }
 
     #[test]
