@@ -22,7 +22,8 @@ fn sitl(args: &[&str]) -> (Option<i32>, String) {
 
 #[test]
 fn bad_input_exits_2_naming_the_flag() {
-    let summary = std::env::temp_dir().join(format!("sitl-cli-{}.json", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let summary = tmp.path().join("summary.json");
     let s = summary.to_str().unwrap();
     for (args, named) in [
         (vec!["--jitter-ms", "1e300"], "--jitter-ms"),
@@ -66,7 +67,8 @@ fn bad_input_exits_2_naming_the_flag() {
 fn a_taken_port_is_named_once() {
     let taken = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let port = taken.local_addr().unwrap().port().to_string();
-    let summary = std::env::temp_dir().join(format!("sitl-cli-port-{}.json", std::process::id()));
+    let tmp = tempfile::tempdir().unwrap();
+    let summary = tmp.path().join("summary.json");
     let o = Command::new(env!("CARGO_BIN_EXE_sitl-sim"))
         .args(["--bind-base", &port, "--no-remote", "--duration", "0.1"])
         .args(["--summary", summary.to_str().unwrap()])

@@ -34,8 +34,11 @@ fn now() -> Stamp {
 
 #[test]
 fn only_correctly_signed_frames_are_acted_on() {
-    let dir = std::env::temp_dir().join(format!("sitl-signing-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("sitl-signing-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     let key_file = dir.join("fleet.key");
     std::fs::write(&key_file, format!("{}\n", "a5".repeat(32))).unwrap();
     let key = Key::load(&key_file).unwrap();

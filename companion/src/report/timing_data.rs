@@ -195,11 +195,12 @@ fn sources(windows: &[WindowReport]) -> Vec<(SourceKey, String)> {
 mod tests {
     use super::*;
 
-    fn dir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("report-timing-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    /// A fresh directory, removed when the test ends.
+    fn dir(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("report-timing-{name}-"))
+            .tempdir()
+            .unwrap()
     }
 
     const WINDOW: &str = r#"{"index":0,"start_s":0.0,"end_s":10.0,"checked":true,"rss_kib":100,"sources":[{"link":0,"system_id":1,"component_id":1,"name":"system 1","frames":10,"lost":0,"duplicates":0,"late":0,"loss":0.0,"streams":[]}],"setpoints":[]}"#;
@@ -207,19 +208,21 @@ mod tests {
 
     #[test]
     fn no_or_empty_timing_jsonl_is_no_timing() {
-        let d = dir("none");
-        assert!(TimingData::load(&d).unwrap().is_none());
+        let t = dir("none");
+        let d = t.path();
+        assert!(TimingData::load(d).unwrap().is_none());
         std::fs::write(d.join(TIMING_JSONL), "\n").unwrap();
-        assert!(TimingData::load(&d).unwrap().is_none());
+        assert!(TimingData::load(d).unwrap().is_none());
     }
 
     #[test]
     fn a_whole_pair_of_files_loads_with_or_without_a_verdict() {
-        let d = dir("whole");
+        let t = dir("whole");
+        let d = t.path();
         std::fs::write(d.join(TIMING_JSONL), format!("{WINDOW}\n{WINDOW}\n")).unwrap();
         let json = format!(r#"{{"clock":"virtual","wire":{{}},"run":{RUN},"verdict":null}}"#);
         std::fs::write(d.join(TIMING_JSON), json).unwrap();
-        let t = TimingData::load(&d).unwrap().unwrap();
+        let t = TimingData::load(d).unwrap().unwrap();
         assert_eq!(t.windows.len(), 2);
         assert!(t.verdict.is_none() && t.unjudged().is_empty());
         assert_eq!(t.sources.len(), 1);
@@ -229,18 +232,19 @@ mod tests {
 
     #[test]
     fn a_cut_off_line_or_a_bad_timing_json_is_named() {
-        let d = dir("bad");
+        let t = dir("bad");
+        let d = t.path();
         let cut = &WINDOW[..WINDOW.len() / 2];
         std::fs::write(d.join(TIMING_JSONL), format!("{WINDOW}\n{cut}\n")).unwrap();
-        let e = TimingData::load(&d).unwrap_err().to_string();
+        let e = TimingData::load(d).unwrap_err().to_string();
         assert!(e.contains(TIMING_JSONL) && e.contains(":2:"), "{e}");
         assert!(!e.contains("at line"), "{e}");
 
         std::fs::write(d.join(TIMING_JSONL), format!("{WINDOW}\n")).unwrap();
-        let e = TimingData::load(&d).unwrap_err().to_string();
+        let e = TimingData::load(d).unwrap_err().to_string();
         assert!(e.contains(TIMING_JSON) && e.contains("cannot read"), "{e}");
         std::fs::write(d.join(TIMING_JSON), r#"{"run":{"windows":3}}"#).unwrap();
-        let e = TimingData::load(&d).unwrap_err().to_string();
+        let e = TimingData::load(d).unwrap_err().to_string();
         assert!(
             e.contains(TIMING_JSON) && e.contains("missing field"),
             "{e}"
