@@ -131,6 +131,7 @@ pub struct MetricsAccumulator {
     pairs_in_contact: Vec<(usize, usize)>,
     inside_obstacle: Vec<bool>,
     scratch_pairs: Vec<(usize, usize)>,
+    scratch_positions: Vec<Vec2>,
     /// Each UAV's sightings of the polygons, for its clearance at every sample.
     sightings: Vec<Sightings>,
 }
@@ -154,6 +155,7 @@ impl MetricsAccumulator {
             pairs_in_contact: Vec::new(),
             inside_obstacle: Vec::new(),
             scratch_pairs: Vec::new(),
+            scratch_positions: Vec::new(),
             sightings: Vec::new(),
         }
     }
@@ -167,7 +169,9 @@ impl MetricsAccumulator {
         self.order_last = m.order;
         self.min_pair = self.min_pair.min(m.min_pair_distance);
         self.reconfiguration_max = self.reconfiguration_max.max(m.reconfiguration_active);
-        let positions: Vec<Vec2> = states.iter().map(|s| s.p).collect();
+        let mut positions = std::mem::take(&mut self.scratch_positions);
+        positions.clear();
+        positions.extend(states.iter().map(|s| s.p));
         if self.inside_obstacle.len() != states.len() {
             self.inside_obstacle = vec![false; states.len()];
             self.pairs_in_contact.clear();
@@ -198,6 +202,7 @@ impl MetricsAccumulator {
             }
             self.inside_obstacle[i] = inside;
         }
+        self.scratch_positions = positions;
     }
 
     pub fn finish(&self, end: &RunEnd) -> Summary {

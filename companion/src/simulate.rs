@@ -20,6 +20,7 @@ pub fn simulate_to_dir(
     let mut writer = RunWriter::create(
         out,
         &scenario.params,
+        &scenario.world,
         scenario.goal,
         scenario.run.start_window_s,
     )?;
@@ -27,13 +28,7 @@ pub fn simulate_to_dir(
     let mut failure = None;
     let outcome = sim.run(|s| {
         if failure.is_none()
-            && let Err(e) = writer.record(
-                s.step_index(),
-                s.time(),
-                s.states(),
-                s.commands(),
-                &scenario.world,
-            )
+            && let Err(e) = writer.record(s.step_index(), s.time(), s.states(), s.commands())
         {
             failure = Some(e);
         }

@@ -88,24 +88,45 @@ impl Terms {
         self.formation + self.goal + self.obstacle + self.collision + self.reconfiguration
     }
 
-    /// Appends the letters of the active behaviours to `out`, in the fixed order f, g, o, c, r
-    /// (e.g. "for"): into the trajectory row itself, with no string of its own per UAV and step.
-    pub fn push_active_letters(&self, out: &mut String) {
-        for (c, t) in [
-            ('f', self.formation),
-            ('g', self.goal),
-            ('o', self.obstacle),
-            ('c', self.collision),
-            ('r', self.reconfiguration),
-        ] {
+    /// Which behaviours are active, as a set small enough to copy into a trajectory row and
+    /// spell later (on the thread that writes the rows).
+    pub fn active(&self) -> ActiveSet {
+        let mut bits = 0u8;
+        for (k, t) in [
+            self.formation,
+            self.goal,
+            self.obstacle,
+            self.collision,
+            self.reconfiguration,
+        ]
+        .into_iter()
+        .enumerate()
+        {
             if is_active(t) {
-                out.push(c);
+                bits |= 1 << k;
             }
         }
+        ActiveSet(bits)
     }
 
     pub fn reconfiguration_active(&self) -> bool {
         is_active(self.reconfiguration)
+    }
+}
+
+/// The active behaviours of one command ([`Terms::active`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ActiveSet(u8);
+
+impl ActiveSet {
+    /// Appends the letters of the active behaviours to `out`, in the fixed order f, g, o, c, r
+    /// (e.g. "for"): into the trajectory row itself, with no string of its own per UAV and step.
+    pub fn push_letters(self, out: &mut String) {
+        for (k, c) in ['f', 'g', 'o', 'c', 'r'].into_iter().enumerate() {
+            if self.0 & (1 << k) != 0 {
+                out.push(c);
+            }
+        }
     }
 }
 

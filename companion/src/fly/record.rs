@@ -20,7 +20,6 @@ const EVENTS_KEPT: usize = 10_000;
 pub struct FlightRecord {
     out: PathBuf,
     writer: RunWriter,
-    world: proto::World,
     tlog: Tlog,
     log: WindowLog,
     /// Write a trajectory row every this many steps (the metrics see every step).
@@ -40,7 +39,7 @@ impl FlightRecord {
     /// telemetry-to-set-point latency is judged.
     pub fn create(sc: &Scenario, out: &Path, soak: bool, latency_judged: bool) -> Result<Self> {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-        let writer = RunWriter::create(out, &sc.params, sc.goal, sc.run.start_window_s)?;
+        let writer = RunWriter::create(out, &sc.params, &sc.world, sc.goal, sc.run.start_window_s)?;
         crate::simulate::write_scenario_copy(sc, out)?;
         let (max, keep) = if soak {
             (sc.soak.tlog_max_bytes, sc.soak.tlog_keep)
@@ -57,7 +56,6 @@ impl FlightRecord {
         Ok(Self {
             out: out.to_owned(),
             writer,
-            world: sc.world.clone(),
             tlog: Tlog::create(out, "flight", max, keep)?,
             log: WindowLog::create(out, &sc.soak, soak.then_some(latency_judged))?,
             every,
@@ -87,7 +85,6 @@ impl FlightRecord {
                     vehicles.iter().copied(),
                     &states,
                     &commands,
-                    &self.world,
                 )?;
                 self.closest = self.closest.min(m.min_pair_distance);
                 self.steps = step;
