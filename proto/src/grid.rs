@@ -242,6 +242,69 @@ pub fn min_pair_distance(positions: &[Vec2], hint_radius: f64) -> f64 {
     if m.is_finite() { m } else { brute(positions) }
 }
 
+/// A superset of the pairs closer than `radius`, kept across calls while the points move
+/// little (a Verlet list): the pairs within `radius + skin` when the list was built stay a
+/// superset until some point has moved `skin / 2` from where it was then, since two points
+/// closer than `radius` now were closer than `radius + skin` at the build. A referee that looks
+/// at slowly moving points often (the SITL's collision monitor, 100 times a second) builds a
+/// grid every few dozen looks instead of every look.
+#[derive(Clone, Debug)]
+pub struct NearPairs {
+    radius: f64,
+    skin: f64,
+    /// Where the points were when `pairs` was built.
+    reference: Vec<Vec2>,
+    pairs: Vec<(usize, usize)>,
+    builds: u64,
+}
+
+impl NearPairs {
+    pub fn new(radius: f64, skin: f64) -> Self {
+        assert!(
+            radius > 0.0 && radius.is_finite() && skin >= 0.0 && skin.is_finite(),
+            "near-pair radius must be positive and the skin finite"
+        );
+        Self {
+            radius,
+            skin,
+            reference: Vec::new(),
+            pairs: Vec::new(),
+            builds: 0,
+        }
+    }
+
+    /// Pairs `(i, j)`, `i < j`, ascending, among which is every pair of `positions` closer
+    /// than the radius (the caller measures them).
+    pub fn candidates(&mut self, positions: &[Vec2]) -> &[(usize, usize)] {
+        // A hair under half the skin, so rounding in the distances cannot lose a pair.
+        let half = 0.5 * self.skin * (1.0 - 1e-9);
+        let moved_far = |(p, r): (&Vec2, &Vec2)| {
+            let d = p - r;
+            let m2 = d.x * d.x + d.y * d.y;
+            // A NaN position counts as moved, and rebuilds.
+            m2 > half * half || m2.is_nan()
+        };
+        if positions.len() != self.reference.len()
+            || positions.iter().zip(&self.reference).any(moved_far)
+        {
+            self.reference.clear();
+            self.reference.extend_from_slice(positions);
+            pairs_within(positions, self.radius + self.skin, &mut self.pairs);
+            self.builds += 1;
+        }
+        &self.pairs
+    }
+
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// How many times the list was built.
+    pub fn builds(&self) -> u64 {
+        self.builds
+    }
+}
+
 /// Below this many points a double loop beats building a grid.
 const BRUTE_FORCE_MAX: usize = 64;
 
@@ -346,6 +409,32 @@ mod tests {
             pairs_within(&ps, 2.0, &mut pairs);
             prop_assert_eq!(&pairs, &brute);
             prop_assert_eq!(min_pair_distance(&ps, 2.0).to_bits(), m.to_bits());
+        }
+    }
+
+    proptest! {
+        /// Points drifting at random constant velocities: the candidates always hold every
+        /// pair closer than the radius, and the list is rebuilt far less often than asked.
+        #[test]
+        fn near_pairs_hold_every_close_pair(
+            start in prop::collection::vec((-5.0f64..5.0, -5.0f64..5.0, -0.03f64..0.03, -0.03f64..0.03), 70..120),
+        ) {
+            let mut ps: Vec<Vec2> = start.iter().map(|&(x, y, _, _)| v2(x, y)).collect();
+            let mut near = NearPairs::new(1.0, 0.5);
+            let steps = 60;
+            for _ in 0..steps {
+                for (p, &(_, _, dx, dy)) in ps.iter_mut().zip(&start) {
+                    *p += v2(dx, dy);
+                }
+                let (want, _) = brute_pairs(&ps, 1.0);
+                let got = near.candidates(&ps).to_vec();
+                prop_assert!(got.windows(2).all(|w| w[0] < w[1]));
+                for pair in &want {
+                    prop_assert!(got.binary_search(pair).is_ok(), "{:?} missing", pair);
+                }
+            }
+            // At most 0.03 * sqrt(2) m a step: at least 5 steps between builds.
+            prop_assert!(near.builds() <= 1 + steps / 5, "{} builds", near.builds());
         }
     }
 }

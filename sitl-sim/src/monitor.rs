@@ -1,6 +1,7 @@
 //! Collisions as a referee sees them: every vehicle sampled at one instant, a vehicle inside
 //! an obstacle or two closer than r_a opening an event that lasts until the condition clears.
 
+use proto::grid::NearPairs;
 use proto::{Vec2, World, v2};
 use std::time::Duration;
 
@@ -26,6 +27,10 @@ pub struct CollisionEvent {
     pub worst_m: f64,
 }
 
+/// How far (m) the monitor's candidate pairs reach beyond its pair radius: a vehicle may move
+/// half of it before they are searched again (at 2 m/s, 12 checks).
+const NEAR_SKIN: f64 = 0.5;
+
 #[derive(Debug)]
 pub struct Monitor {
     events: Vec<CollisionEvent>,
@@ -34,8 +39,10 @@ pub struct Monitor {
     open_obstacles: rustc_hash::FxHashMap<usize, usize>,
     min_pair: f64,
     min_clearance: f64,
-    /// Scratch: the candidate pairs of the last check.
-    candidates: Vec<(usize, usize)>,
+    /// Candidate pairs, kept while the vehicles move little.
+    near: Option<NearPairs>,
+    /// Scratch: the positions in the plane.
+    flat: Vec<Vec2>,
     /// Each vehicle's sightings of the polygons, for its clearance at every check.
     sightings: Vec<proto::Sightings>,
 }
@@ -54,7 +61,8 @@ impl Monitor {
             open_obstacles: Default::default(),
             min_pair: f64::INFINITY,
             min_clearance: f64::INFINITY,
-            candidates: Vec::new(),
+            near: None,
+            flat: Vec::new(),
             sightings: Vec::new(),
         }
     }
@@ -108,12 +116,18 @@ impl Monitor {
             .sqrt()
         };
         let radius = (4.0 * r_a).max(1.0);
-        let flat: Vec<Vec2> = pos.iter().map(|p| v2(p[0], p[1])).collect();
-        let mut candidates = std::mem::take(&mut self.candidates);
-        proto::grid::pairs_within(&flat, radius, &mut candidates);
+        self.flat.clear();
+        self.flat.extend(pos.iter().map(|p| v2(p[0], p[1])));
+        let near = match &mut self.near {
+            Some(n) if n.radius() == radius => n,
+            slot => slot.insert(NearPairs::new(radius, NEAR_SKIN)),
+        };
+        // A superset of the pairs within `radius`, ascending: the pairs closer than r_a and
+        // the closest one below `radius` are the same as from exactly those pairs.
+        let candidates = near.candidates(&self.flat);
         let mut closest = f64::INFINITY;
         let mut colliding = rustc_hash::FxHashSet::default();
-        for &(a, b) in &candidates {
+        for &(a, b) in candidates {
             let d = d3(a, b);
             closest = closest.min(d);
             if d < r_a {
@@ -129,7 +143,6 @@ impl Monitor {
                 );
             }
         }
-        self.candidates = candidates;
         // Any pair outside the candidates is at least `radius` apart.
         if closest >= radius {
             for a in 0..pos.len() {

@@ -20,6 +20,10 @@ pub struct Formation {
     r_a: f64,
     /// Formation slot -> vehicle index.
     slots: Vec<usize>,
+    /// Leading slots known to be fresh (or not awaited) since the vehicles' `used` and
+    /// `awaited` last changed: each telemetry resumes the scan there, so a step of n vehicles
+    /// costs n checks rather than n^2 / 2. A slot stays fresh until then, as serials only grow.
+    fresh_prefix: usize,
     start: Duration,
     /// When every vehicle became ready.
     ready_since: Option<Duration>,
@@ -54,6 +58,7 @@ impl Formation {
             leash: scenario.file.mission.tracking_leash_m,
             r_a: scenario.params.r_a,
             slots: (0..n).collect(),
+            fresh_prefix: 0,
             start: Duration::ZERO,
             ready_since: None,
             last_commands: Vec::new(),
@@ -74,12 +79,18 @@ impl Formation {
     }
 
     /// Every awaited vehicle of the formation has telemetry newer than the last step used.
-    pub fn all_fresh(&self, vehicles: &[Vehicle]) -> bool {
-        self.slots.iter().any(|&k| vehicles[k].has_new_telemetry())
-            && self
-                .slots
-                .iter()
-                .all(|&k| !vehicles[k].awaited || vehicles[k].has_new_telemetry())
+    pub fn all_fresh(&mut self, vehicles: &[Vehicle]) -> bool {
+        let ok = |k: usize| !vehicles[k].awaited || vehicles[k].has_new_telemetry();
+        let rest = &self.slots[self.fresh_prefix..];
+        self.fresh_prefix += rest.iter().take_while(|&&k| ok(k)).count();
+        self.fresh_prefix == self.slots.len()
+            && self.slots.iter().any(|&k| vehicles[k].has_new_telemetry())
+    }
+
+    /// The vehicles' `used` or `awaited`, or the slots, changed: [`Formation::all_fresh`]
+    /// scans from the first slot again.
+    fn rescan(&mut self) {
+        self.fresh_prefix = 0;
     }
 }
 
@@ -116,6 +127,7 @@ impl FlightCore {
             // The first step waits for a sample from every vehicle newer than these.
             v.used = v.link.telemetry.map(|t| t.serial);
         }
+        self.formation.rescan();
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
         self.out.timing.set_checking(now, true);
@@ -328,6 +340,7 @@ impl FlightCore {
         let v = &mut self.vehicles[k];
         v.awaited = v.has_new_telemetry();
         v.used = v.link.telemetry.map(|t| t.serial);
+        self.formation.rescan();
         if v.link.fresh_telemetry(now, max_age).is_none() {
             v.u = Vec2::zeros();
             return;
@@ -379,6 +392,7 @@ impl FlightCore {
             return;
         }
         self.formation.slots.retain(|&k| k != i);
+        self.formation.rescan();
         let n = self.formation.slots.len();
         match self.lim.on_lost {
             OnVehicleLost::Reform if n >= 2 => {

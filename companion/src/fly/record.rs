@@ -4,14 +4,19 @@
 
 use super::event::{Event, Outcome};
 use super::flight::FlightCore;
+use super::routing::RouteStats;
 use super::timing::VehicleTiming;
 use super::tlog::Tlog;
 use crate::metrics::{RunEnd, Summary};
-use crate::output::RunWriter;
+use crate::output::{RunWriter, write_json};
+use crate::timing::RunTiming;
 use crate::timing::log::{Progress, WindowLog, rss_kib};
 use crate::timing::verdict::Verdict;
 use anyhow::{Context, Result};
 use proto::Scenario;
+use proto::signing::SigningStats;
+use proto::wire::WireStats;
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// Events kept in memory for the caller (tests read them); later ones are only logged.
@@ -173,23 +178,22 @@ impl FlightRecord {
         let run = core.timing().run(core.now());
         let verdict = self.log.finish(&run)?;
         let routing = core.route_stats();
-        let timing_json = serde_json::json!({
-            "clock": clock,
-            "dt_ms": dt * 1e3,
-            "wire": core.wire_stats(),
-            "routing": routing,
-            "signing": core.signing_stats(),
-            "unroutable_transmits": routing.unroutable_transmits,
-            "tlog_frames": core.tlog_frames(),
-            "tlog_files": self.tlog.files(),
-            "rss_kib": rss_kib(),
-            "vehicles": vehicles,
-            "verdict": verdict,
-            "run": run,
-        });
+        let timing_json = TimingJson {
+            clock,
+            dt_ms: dt * 1e3,
+            wire: core.wire_stats(),
+            routing,
+            signing: core.signing_stats(),
+            unroutable_transmits: routing.unroutable_transmits,
+            tlog_frames: core.tlog_frames(),
+            tlog_files: self.tlog.files(),
+            rss_kib: rss_kib(),
+            vehicles: &vehicles,
+            verdict: verdict.as_ref(),
+            run: &run,
+        };
         let path = self.out.join("timing.json");
-        std::fs::write(&path, serde_json::to_string_pretty(&timing_json)? + "\n")
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        write_json(&path, &timing_json)?;
         Ok(Finished {
             outcome,
             summary,
@@ -198,6 +202,24 @@ impl FlightRecord {
             verdict,
         })
     }
+}
+
+/// timing.json, serialised straight into the file: building a JSON tree of it first cost a
+/// few percent of a 20 s lock-stepped flight of 250 vehicles.
+#[derive(Serialize)]
+struct TimingJson<'a> {
+    clock: &'a str,
+    dt_ms: f64,
+    wire: WireStats,
+    routing: RouteStats,
+    signing: Option<SigningStats>,
+    unroutable_transmits: u64,
+    tlog_frames: u64,
+    tlog_files: Vec<String>,
+    rss_kib: Option<u64>,
+    vehicles: &'a [VehicleTiming],
+    verdict: Option<&'a Verdict>,
+    run: &'a RunTiming,
 }
 
 /// What [`FlightRecord::finish`] leaves.

@@ -138,8 +138,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         "run": run,
     });
     let path = opts.out.join("timing.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    crate::output::write_json(&path, &json)?;
     Ok(MonitorReport {
         verdict,
         run,

@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use proto::controller::{Command, UavState};
 use proto::{Params, Vec2, World};
 use rows::{RowWriter, Summing};
+use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -109,12 +110,20 @@ impl RunWriter {
     /// Flushes the CSVs and writes summary.json.
     pub fn finish(self, end: &RunEnd) -> Result<Summary> {
         let summary = self.rows.finish()?.finish(end);
-        let path = self.dir.join(SUMMARY_JSON);
-        let json = serde_json::to_string_pretty(&summary)?;
-        std::fs::write(&path, json + "\n")
-            .with_context(|| format!("cannot write {}", path.display()))?;
+        write_json(&self.dir.join(SUMMARY_JSON), &summary)?;
         Ok(summary)
     }
+}
+
+/// Writes `value` as pretty JSON and a newline, straight into the file (no string or JSON tree
+/// of it first).
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let cannot = || format!("cannot write {}", path.display());
+    let f = File::create(path).with_context(cannot)?;
+    let mut w = BufWriter::new(f);
+    serde_json::to_writer_pretty(&mut w, value).with_context(cannot)?;
+    w.write_all(b"\n").with_context(cannot)?;
+    w.flush().with_context(cannot)
 }
 
 /// Reads a run's summary.json.
@@ -140,7 +149,14 @@ mod tests {
     }
 
     fn writer(dir: &Path) -> RunWriter {
-        RunWriter::create(dir, &Params::default(), &World::default(), v2(10.0, 0.0), 0.0).unwrap()
+        RunWriter::create(
+            dir,
+            &Params::default(),
+            &World::default(),
+            v2(10.0, 0.0),
+            0.0,
+        )
+        .unwrap()
     }
 
     fn states(k: u64) -> Vec<UavState> {
@@ -177,7 +193,11 @@ mod tests {
         assert_eq!(traj[1], "0,0,4,0,0,0,0,0,");
         assert!(traj[4].starts_with("7,0.14,4,3.5,0,"), "{}", traj[4]);
         assert!(traj[6].starts_with("7,0.14,2,3.5,2,"), "{}", traj[6]);
-        assert!(metrics[2999].starts_with("2998,59.96,"), "{}", metrics[2999]);
+        assert!(
+            metrics[2999].starts_with("2998,59.96,"),
+            "{}",
+            metrics[2999]
+        );
         // Every sample reached the summary, decimated or not: UAVs 1 m apart.
         assert_eq!(summary.min_pair_distance, 1.0);
         assert!((summary.mean_consecutive_distance - 1.0).abs() < 1e-12);
@@ -194,7 +214,11 @@ mod tests {
         assert_eq!(lines(dir.path(), TRAJECTORY_CSV).len(), 1 + 3 * 1234);
         let metrics = lines(dir.path(), METRICS_CSV);
         assert_eq!(metrics.len(), 1 + 1234);
-        assert!(metrics[1234].starts_with("1233,24.66,"), "{}", metrics[1234]);
+        assert!(
+            metrics[1234].starts_with("1233,24.66,"),
+            "{}",
+            metrics[1234]
+        );
         assert!(!dir.path().join(SUMMARY_JSON).exists());
     }
 }

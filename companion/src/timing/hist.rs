@@ -3,6 +3,7 @@
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
+use std::borrow::Cow;
 use std::time::Duration;
 
 /// Values above this are counted at it (us): a minute. Gaps longer than that are still
@@ -197,13 +198,18 @@ impl Windowed {
         self.run_with_window().figures()
     }
 
-    pub fn run_with_window(&self) -> Hist {
+    /// The run's histogram with the open window's values: the run's own when the window holds
+    /// none (as after it closed), with no copy of its 9 KiB.
+    pub fn run_with_window(&self) -> Cow<'_, Hist> {
+        if self.window.is_empty() && self.pending_len == 0 {
+            return Cow::Borrowed(&self.run);
+        }
         let mut all = self.run.clone();
         all.merge(&self.window);
         for &us in &self.pending[..self.pending_len] {
             all.record_us(u64::from(us));
         }
-        all
+        Cow::Owned(all)
     }
 }
 

@@ -447,12 +447,15 @@ impl Timing {
             setpoints: self
                 .sent
                 .iter()
-                .map(|s| SentRun {
-                    system_id: s.system_id,
-                    stream: s.stream.run(end),
-                    jitter_ms: s.jitter.run_figures(),
-                    latency_ms: s.latency.run_figures(),
-                    latency_buckets: s.latency.run_with_window().buckets(1.25),
+                .map(|s| {
+                    let latency = s.latency.run_with_window();
+                    SentRun {
+                        system_id: s.system_id,
+                        stream: s.stream.run(end),
+                        jitter_ms: s.jitter.run_figures(),
+                        latency_ms: latency.figures(),
+                        latency_buckets: latency.buckets(1.25),
+                    }
                 })
                 .collect(),
             gaps,

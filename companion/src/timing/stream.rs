@@ -204,6 +204,7 @@ impl Stream {
             self.last.unwrap_or_default(),
         );
         let span = last.saturating_sub(first).as_secs_f64();
+        let inter = self.inter.run_with_window();
         StreamRun {
             id: self.id,
             name: self.name.to_owned(),
@@ -215,11 +216,11 @@ impl Stream {
             },
             first_s: first.as_secs_f64(),
             last_s: last.as_secs_f64(),
-            inter_ms: self.inter.run_figures(),
+            inter_ms: inter.figures(),
             gap_threshold_ms: self.threshold.map(|t| t.as_secs_f64() * 1e3),
             gaps,
             longest_gaps: longest,
-            inter_buckets: self.inter.run_with_window().buckets(1.25),
+            inter_buckets: inter.buckets(1.25),
         }
     }
 }
