@@ -15,14 +15,21 @@ const SIGFIG: u8 = 2;
 /// A histogram of durations in microseconds, 1 us to a minute. 32-bit counters: a week of
 /// a 100 Hz stream is 6 x 10^7 counts.
 #[derive(Clone, Debug)]
-pub struct Hist(Histogram<u32>);
+pub struct Hist {
+    h: Histogram<u32>,
+    /// The values counted (us, each as counted: at least 1, at most a minute), for an exact
+    /// mean: the histogram's own walks every counter, and at a window's close, for every
+    /// stream of a hundred vehicles each second, that walk was a few percent of the flight.
+    sum_us: u64,
+}
 
 impl Default for Hist {
     fn default() -> Self {
-        Self(
-            Histogram::new_with_bounds(1, HIGHEST_US, SIGFIG)
+        Self {
+            h: Histogram::new_with_bounds(1, HIGHEST_US, SIGFIG)
                 .expect("the bounds are constants that hdrhistogram accepts"),
-        )
+            sum_us: 0,
+        }
     }
 }
 
@@ -66,53 +73,61 @@ impl Hist {
     }
 
     pub fn record_us(&mut self, us: u64) {
-        self.0.saturating_record(us.max(1));
+        let us = us.clamp(1, HIGHEST_US);
+        self.h.saturating_record(us);
+        self.sum_us = self.sum_us.saturating_add(us);
     }
 
     pub fn len(&self) -> u64 {
-        self.0.len()
+        self.h.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.0.is_empty()
+        self.h.is_empty()
     }
 
     pub fn quantile(&self, q: f64) -> Duration {
-        Duration::from_micros(self.0.value_at_quantile(q))
+        Duration::from_micros(self.h.value_at_quantile(q))
     }
 
     pub fn figures(&self) -> Figures {
-        if self.0.is_empty() {
+        if self.h.is_empty() {
             return Figures::default();
         }
-        let h = &self.0;
+        let h = &self.h;
+        // One walk of the counters for the three (each exactly `value_at_quantile`'s).
+        let mut q = h.value_at_quantiles([0.5, 0.99, 0.999]);
+        let mut next = || ms(q.next().unwrap_or_default());
+        let (p50, p99, p999) = (next(), next(), next());
         Figures {
             count: h.len(),
-            p50: ms(h.value_at_quantile(0.5)),
-            p99: ms(h.value_at_quantile(0.99)),
-            p999: ms(h.value_at_quantile(0.999)),
+            p50,
+            p99,
+            p999,
             max: ms(h.max()),
-            mean: h.mean() / 1e3,
+            mean: self.sum_us as f64 / h.len() as f64 / 1e3,
         }
     }
 
     /// Adds `other`'s counts (both have the same bounds, so this cannot fail).
     pub fn merge(&mut self, other: &Hist) {
-        self.0
-            .add(&other.0)
+        self.h
+            .add(&other.h)
             .expect("histograms of one kind have the same bounds");
+        self.sum_us = self.sum_us.saturating_add(other.sum_us);
     }
 
     pub fn reset(&mut self) {
-        self.0.reset();
+        self.h.reset();
+        self.sum_us = 0;
     }
 
     /// Counts in buckets whose upper edges (ms) grow by `ratio` from 0.01 ms: for figures.
     pub fn buckets(&self, ratio: f64) -> Vec<[f64; 2]> {
-        if self.0.is_empty() {
+        if self.h.is_empty() {
             return Vec::new();
         }
-        self.0
+        self.h
             .iter_log(10, ratio)
             .map(|v| {
                 [

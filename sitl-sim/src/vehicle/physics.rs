@@ -57,25 +57,34 @@ impl Vehicle {
 
     pub(super) fn integrate_to(&mut self, now: Duration) {
         let dt = self.cfg.physics_dt;
+        if self.t + dt > now {
+            return;
+        }
+        // Once per call rather than per step: a 250-vehicle lock-step takes 2 million steps.
+        let delay = self.response_delay();
         while self.t + dt <= now {
-            self.step(dt.as_secs_f64());
+            self.step(dt.as_secs_f64(), delay);
             self.t += dt;
         }
     }
 
-    /// The control the physics flies now: every control takes effect the response's delay
-    /// after it was set.
-    fn update_applied(&mut self) {
+    /// From a control's setting to its first effect.
+    fn response_delay(&self) -> Duration {
+        let m = &self.cfg.model;
+        if m.ideal {
+            Duration::ZERO
+        } else {
+            Duration::from_secs_f64(m.horizontal.delay.max(0.0))
+        }
+    }
+
+    /// The control the physics flies now: every control takes effect `delay` (the
+    /// response's) after it was set.
+    fn update_applied(&mut self, delay: Duration) {
         let last = self.pending.back().map_or(self.applied, |(_, c)| *c);
         if last != self.control {
             self.pending.push_back((self.t, self.control));
         }
-        let m = self.cfg.model;
-        let delay = if m.ideal {
-            Duration::ZERO
-        } else {
-            Duration::from_secs_f64(m.horizontal.delay.max(0.0))
-        };
         while let Some(&(at, c)) = self.pending.front() {
             if at + delay > self.t {
                 break;
@@ -234,11 +243,11 @@ impl Vehicle {
         std::array::from_fn(|i| (want[i] - v[i]) / dt)
     }
 
-    fn step(&mut self, dt: f64) {
+    fn step(&mut self, dt: f64, delay: Duration) {
         let t = self.t;
         let m = self.cfg.model;
         self.physical_transitions();
-        self.update_applied();
+        self.update_applied(delay);
         let mut ask = self.ask(self.applied);
         // Motors need a moment after arming before they can lift the vehicle (PX4
         // COM_SPOOLUP_TIME); takeoffs carry their own spool-up.

@@ -118,6 +118,10 @@ fn norm(v: [f64; 2]) -> f64 {
 }
 
 pub fn limit(v: [f64; 2], max: f64) -> [f64; 2] {
+    // No limit (PX4's acceleration): no square root. The same answer, as nothing exceeds it.
+    if max == INF {
+        return v;
+    }
     let n = norm(v);
     if n > max && n > 0.0 {
         [v[0] * max / n, v[1] * max / n]
