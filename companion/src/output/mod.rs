@@ -81,9 +81,8 @@ impl RunWriter {
     }
 
     /// Like [`RunWriter::record`], naming each row's UAV by `ids` (the vehicle, which stays the
-    /// same when a formation re-forms and slots change); the rows are written only when
-    /// `write` (a long run's decimated trajectory), while the metrics and the summary see every
-    /// sample.
+    /// same when a formation re-forms and slots change); the rows of both CSVs are written
+    /// only when `write` (a long run's decimated files), while the summary sees every sample.
     pub fn record_every(
         &mut self,
         write: bool,
@@ -166,12 +165,16 @@ mod tests {
     }
 
     #[test]
-    fn decimated_rows_keep_every_metrics_row_and_sample() {
+    fn decimated_runs_write_both_files_alike_and_sum_every_sample() {
         let dir = tempfile::tempdir().unwrap();
         let mut w = writer(dir.path());
         let steps = 3000u64;
         for k in 0..steps {
-            w.record_every(k % 7 == 0, k, k as f64 * 0.02, [4, 9, 2], &states(k), &[])
+            let mut s = states(k);
+            if k == 1000 {
+                s[1].p.y = 0.5;
+            }
+            w.record_every(k % 7 == 0, k, k as f64 * 0.02, [4, 9, 2], &s, &[])
                 .unwrap();
         }
         let end = RunEnd {
@@ -188,19 +191,17 @@ mod tests {
         let metrics = lines(dir.path(), METRICS_CSV);
         let written = steps.div_ceil(7) as usize;
         assert_eq!(traj.len(), 1 + 3 * written);
-        assert_eq!(metrics.len(), 1 + steps as usize);
+        assert_eq!(metrics.len(), 1 + written);
         // Rows in step order, each step's UAVs in the order given, named by their ids.
         assert_eq!(traj[1], "0,0,4,0,0,0,0,0,");
         assert!(traj[4].starts_with("7,0.14,4,3.5,0,"), "{}", traj[4]);
         assert!(traj[6].starts_with("7,0.14,2,3.5,2,"), "{}", traj[6]);
-        assert!(
-            metrics[2999].starts_with("2998,59.96,"),
-            "{}",
-            metrics[2999]
-        );
-        // Every sample reached the summary, decimated or not: UAVs 1 m apart.
-        assert_eq!(summary.min_pair_distance, 1.0);
-        assert!((summary.mean_consecutive_distance - 1.0).abs() < 1e-12);
+        assert!(metrics[2].starts_with("7,0.14,"), "{}", metrics[2]);
+        let last = &metrics[written];
+        assert!(last.starts_with("2996,59.92,"), "{last}");
+        // Every sample reached the summary, written or not: the one pair that came within
+        // 0.5 m was at a step no row was written for.
+        assert_eq!(summary.min_pair_distance, 0.5);
     }
 
     #[test]

@@ -35,7 +35,7 @@ struct Uav {
     active: Option<ActiveSet>,
 }
 
-/// One sample: a metrics row, and trajectory rows when `write`.
+/// One sample: its rows when `write`, and its part of the summary always.
 #[derive(Clone, Debug)]
 struct Sample {
     step: u64,
@@ -88,8 +88,9 @@ impl RowWriter {
         })
     }
 
-    /// Adds one sample: `uavs` yields `(id, state, active)` for every UAV; their trajectory
-    /// rows are written only when `write`, the metrics row and the summary see them always.
+    /// Adds one sample: `uavs` yields `(id, state, active)` for every UAV. Its trajectory rows
+    /// and metrics row are written only when `write` (both files decimated alike, so a report
+    /// finds every metrics row's positions); the summary sees every sample.
     pub fn sample(
         &mut self,
         write: bool,
@@ -173,8 +174,8 @@ fn write_batches(rx: Receiver<Batch>, mut csv: Csv, s: Summing) -> Result<Metric
             if s.write {
                 csv.trajectory_rows(s, &b.states[s.uavs.clone()], &b.uavs[s.uavs.clone()])
                     .context("cannot write trajectory.csv")?;
+                csv.metrics_row(s).context("cannot write metrics.csv")?;
             }
-            csv.metrics_row(s).context("cannot write metrics.csv")?;
         }
     }
     csv.trajectory
