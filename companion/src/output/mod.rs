@@ -7,7 +7,7 @@ use crate::metrics::{MetricsAccumulator, RunEnd, StepMetrics, Summary};
 use anyhow::{Context, Result};
 use proto::controller::{Command, UavState};
 use proto::{Params, Vec2, World};
-use rows::{RowWriter, Summing};
+use rows::RowWriter;
 use serde::Serialize;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -54,10 +54,8 @@ impl RunWriter {
             rows: RowWriter::start(
                 trajectory,
                 metrics,
-                Summing {
-                    acc: MetricsAccumulator::new(params, start_window_s),
-                    world: world.clone(),
-                },
+                MetricsAccumulator::new(params, start_window_s),
+                world.clone(),
             )?,
             params: *params,
             goal,

@@ -53,36 +53,29 @@ struct Batch {
     uavs: Vec<Uav>,
 }
 
-/// What the writer thread folds the samples into.
-pub struct Summing {
-    pub acc: MetricsAccumulator,
-    pub world: World,
-}
-
 /// The run's side: collects samples into batches and hands them to the writer thread.
 pub struct RowWriter {
     batch: Batch,
-    /// Run time of the batch's first sample.
-    since: Option<f64>,
     tx: Option<SyncSender<Batch>>,
     thread: Option<JoinHandle<Result<MetricsAccumulator>>>,
 }
 
 impl RowWriter {
-    /// Starts the writer thread; `trajectory` and `metrics` already hold their header lines.
+    /// Starts the writer thread; `trajectory` and `metrics` already hold their header lines,
+    /// `acc` folds every sample, with clearances measured in `world`.
     pub fn start(
         trajectory: BufWriter<File>,
         metrics: BufWriter<File>,
-        summing: Summing,
+        acc: MetricsAccumulator,
+        world: World,
     ) -> Result<Self> {
         let (tx, rx) = sync_channel(BATCHES_QUEUED);
         let thread = std::thread::Builder::new()
             .name("csv-writer".into())
-            .spawn(move || write_batches(rx, Csv::new(trajectory, metrics), summing))
+            .spawn(move || write_batches(rx, Csv::new(trajectory, metrics), acc, world))
             .context("cannot start the CSV writer thread")?;
         Ok(Self {
             batch: Batch::default(),
-            since: None,
             tx: Some(tx),
             thread: Some(thread),
         })
@@ -112,8 +105,8 @@ impl RowWriter {
             uavs: first..b.states.len(),
             write,
         });
-        let since = *self.since.get_or_insert(t);
-        if b.states.len() >= BATCH_STATES || t - since >= BATCH_SPAN_S {
+        // The batch's span: from its first sample's run time.
+        if b.states.len() >= BATCH_STATES || t - b.samples[0].t >= BATCH_SPAN_S {
             self.hand_over()?;
         }
         Ok(())
@@ -121,7 +114,6 @@ impl RowWriter {
 
     fn hand_over(&mut self) -> Result<()> {
         let batch = std::mem::take(&mut self.batch);
-        self.since = None;
         let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
         if sent {
             Ok(())
@@ -166,8 +158,12 @@ impl Drop for RowWriter {
     }
 }
 
-fn write_batches(rx: Receiver<Batch>, mut csv: Csv, s: Summing) -> Result<MetricsAccumulator> {
-    let Summing { mut acc, world } = s;
+fn write_batches(
+    rx: Receiver<Batch>,
+    mut csv: Csv,
+    mut acc: MetricsAccumulator,
+    world: World,
+) -> Result<MetricsAccumulator> {
     for b in rx {
         for s in &b.samples {
             acc.add(s.t, &b.states[s.uavs.clone()], &s.m, &world);
