@@ -96,6 +96,19 @@ pub fn trajectory(dir: &Path) -> Track {
         .collect()
 }
 
+/// trajectory.csv's `active` letters as (step, vehicle) -> letters.
+pub fn active_letters(dir: &Path) -> HashMap<(u64, usize), String> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let key = (f[0].parse().unwrap(), f[2].parse().unwrap());
+            (key, f[8].to_owned())
+        })
+        .collect()
+}
+
 /// Largest distance between the same sample of two tracks (which must hold the same keys).
 pub fn worst_deviation(a: &Track, b: &Track) -> f64 {
     assert_eq!(a.len(), b.len(), "same samples");

@@ -5,8 +5,8 @@ use companion::fly::harness::{Direction, Hooks};
 use companion::fly::{Event, Outcome, SitlOptions};
 use companion::simulate::simulate_to_dir;
 use integration_tests::flights::{
-    assert_safe, carries, flying_at_end, memory_flight, memory_flight_with, narrow_passage,
-    out_dir, tapped, trajectory, worst_deviation,
+    active_letters, assert_safe, carries, flying_at_end, memory_flight, memory_flight_with,
+    narrow_passage, out_dir, tapped, trajectory, worst_deviation,
 };
 use integration_tests::forgery;
 use integration_tests::repo_path;
@@ -39,6 +39,22 @@ fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64)
     assert!(
         worst < tolerance,
         "flown trajectory deviates from simulate by {worst} m"
+    );
+    // The behaviours active in each sample are the offline run's: the flight records the
+    // commands that made each sample, not only the states. A term within the telemetry's
+    // f32 rounding of the activity threshold may tip either way, so a few rows may differ.
+    let (flown, offline) = (active_letters(&out), active_letters(&sim_dir));
+    let differ = offline.iter().filter(|(k, a)| flown[k] != **a).count();
+    let reconfiguring = flown.values().filter(|a| a.contains('r')).count();
+    eprintln!(
+        "{name}: {differ} of {} rows with other active behaviours than simulate's, {reconfiguring} reconfiguring",
+        offline.len()
+    );
+    assert!(reconfiguring > 0, "the narrow passage reconfigures the V");
+    assert!(differ * 200 <= offline.len(), "{differ} rows differ");
+    assert_eq!(
+        r.summary.reconfiguration_active_max, s.reconfiguration_active_max,
+        "most UAVs reconfiguring at once"
     );
     for f in ["metrics.csv", "summary.json", "flight.tlog", "timing.json"] {
         assert!(out.join(f).exists(), "{f} written");

@@ -27,8 +27,9 @@ pub struct Formation {
     start: Duration,
     /// When every vehicle became ready.
     ready_since: Option<Duration>,
+    /// The commands of the last step, by slot: they made the next sample, which carries them
+    /// to the run directory (its `active` letters and reconfiguration counts).
     last_commands: Vec<Command>,
-    commands: Vec<Command>,
     soak: Option<Legs>,
 }
 
@@ -62,7 +63,6 @@ impl Formation {
             start: Duration::ZERO,
             ready_since: None,
             last_commands: Vec::new(),
-            commands: Vec::new(),
             soak: soak.map(|run| Legs {
                 run,
                 dwell: scenario.soak.dwell,
@@ -201,7 +201,7 @@ impl FlightCore {
         };
         // A reference set-point says where the vehicle should be now and how it moves on.
         let at: Vec<Vec2> = states.iter().map(|s| s.p).collect();
-        let mut commands = std::mem::take(&mut self.formation.commands);
+        let mut commands = Vec::with_capacity(states.len());
         self.stepper.advance(&mut states, &mut commands);
         for (slot, next) in states.iter().enumerate() {
             let k = self.formation.slots[slot];
@@ -209,7 +209,7 @@ impl FlightCore {
         }
         self.timers
             .set(Timer::Step, now + self.lim.dt.mul_f64(1.0 + STEP_GRACE));
-        self.formation.last_commands = std::mem::replace(&mut self.formation.commands, commands);
+        self.formation.last_commands = commands;
     }
 
     /// A soak at an end of the course: re-forming until its dwell is over, then the next leg
@@ -391,7 +391,13 @@ impl FlightCore {
         if self.phase != Phase::Formation {
             return;
         }
-        self.formation.slots.retain(|&k| k != i);
+        // The last commands stay beside the slots that remain.
+        if let Some(slot) = self.formation.slots.iter().position(|&k| k == i) {
+            self.formation.slots.remove(slot);
+            if slot < self.formation.last_commands.len() {
+                self.formation.last_commands.remove(slot);
+            }
+        }
         self.formation.rescan();
         let n = self.formation.slots.len();
         match self.lim.on_lost {
