@@ -1,6 +1,7 @@
 //! The companion controller: offline simulation, run metrics and outputs, and (over MAVLink)
 //! flying the formation.
 
+pub mod console;
 pub mod fly;
 pub mod metrics;
 pub mod monitor;

@@ -99,17 +99,12 @@ const EXIT_ERROR: u8 = 2;
 const EXIT_UNSAFE: u8 = 3;
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    companion::console::init_logging();
     let cli = Cli::parse();
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            companion::errln!("error: {e:#}");
             ExitCode::from(EXIT_ERROR)
         }
     }
@@ -132,14 +127,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 min_pair_distance_after_start = s.min_pair_distance_after_start,
                 collisions = s.collisions, out = %out.display(), "run finished"
             );
-            println!("{}", serde_json::to_string_pretty(&s)?);
+            companion::outln!("{}", serde_json::to_string_pretty(&s)?);
             if !no_plots {
                 report(&out).context("the run finished but its report failed")?;
             }
             Ok(match (s.reached_goal, s.safe) {
                 (true, true) => ExitCode::SUCCESS,
                 (true, false) => {
-                    eprintln!(
+                    companion::errln!(
                         "the leader reached the goal, but the run was not safe: {} collision(s), closest pair after the start {:.3} m (r_a {}), least obstacle clearance {:.3} m",
                         s.collisions,
                         s.min_pair_distance_after_start,
@@ -192,7 +187,7 @@ fn sweep(cfg: &companion::sweep::SweepConfig, jobs: Option<u64>) -> Result<()> {
         runs = o.runs.len(), cases = o.cases.len(), seconds = o.wall_time_s,
         table = %o.table_md.display(), "sweep finished"
     );
-    print!("{}", std::fs::read_to_string(&o.table_md)?);
+    companion::console::out(format_args!("{}", std::fs::read_to_string(&o.table_md)?));
     Ok(())
 }
 
@@ -213,7 +208,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
     use companion::fly::Outcome;
     let sc = Scenario::load(&a.scenario)?;
     let r = cli::flight::run_flight(a.flight.options(sc, a.out.clone())?)?;
-    println!("{}", serde_json::to_string_pretty(&r.summary)?);
+    companion::outln!("{}", serde_json::to_string_pretty(&r.summary)?);
     if !a.flight.no_plots {
         report(&a.out).context("the flight finished but its report failed")?;
     }
@@ -221,7 +216,7 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
     Ok(match r.outcome {
         Outcome::Reached | Outcome::Completed if safe => ExitCode::SUCCESS,
         Outcome::Reached | Outcome::Completed => {
-            eprintln!(
+            companion::errln!(
                 "the leader reached the goal, but the flight was not safe: {} collision(s) in telemetry, closest pair after the start {:.3} m (r_a {}), least obstacle clearance {:.3} m",
                 r.summary.collisions,
                 r.summary.min_pair_distance_after_start,
@@ -232,18 +227,18 @@ fn fly(a: FlyArgs) -> Result<ExitCode> {
         }
         Outcome::Interrupted => ExitCode::from(130),
         Outcome::Failed(why) if r.summary.steps == 0 => {
-            eprintln!("error: {why}");
+            companion::errln!("error: {why}");
             ExitCode::from(EXIT_ERROR)
         }
         Outcome::StepLimit => {
-            eprintln!(
+            companion::errln!(
                 "flight ended after run.max_steps = {} steps without reaching the goal",
                 r.summary.steps
             );
             ExitCode::from(EXIT_NOT_REACHED)
         }
         Outcome::Failed(why) | Outcome::VehicleLost(why) => {
-            eprintln!("flight ended early: {why}");
+            companion::errln!("flight ended early: {why}");
             ExitCode::from(EXIT_NOT_REACHED)
         }
     })

@@ -308,6 +308,9 @@ fn main() -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // A line that cannot be written is dropped rather than reported with a panicking
+        // `eprintln!`: a closed stderr must not stop the vehicles mid-run.
+        .log_internal_errors(false)
         .init();
     let args = Args::parse();
     // Everything the run needs is checked before it starts: the settings, and that the

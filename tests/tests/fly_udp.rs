@@ -180,3 +180,50 @@ fn more_than_one_network_of_vehicles_behind_shared_ports() {
         &r.port_map[..200]
     );
 }
+
+/// A closed stdout and stderr (`companion fly ... 2>&1 | head`, a `tee` that was killed) lose
+/// lines and nothing else: the flight goes on to the goal and leaves its run directory. A
+/// line that failed to write used to panic in whichever task logged it: the flight's (the
+/// vehicles left on their last set-point), or the bundled SITL's (the lock-stepped flight
+/// then waited for a turn that never came).
+#[test]
+fn a_closed_terminal_does_not_stop_a_flight() {
+    use integration_tests::{companion_binary, flights::out_dir, repo_path};
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+
+    let out = out_dir("closed-terminal");
+    let mut child = Command::new(companion_binary())
+        .arg("fly")
+        .arg(repo_path("configs/narrow-passage.toml"))
+        .args(["--sitl", "--lockstep", "--no-plots", "--out"])
+        .arg(&*out)
+        // Every datagram logged, on both sides: each write after the close fails.
+        .env("RUST_LOG", "trace")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run companion");
+    let mut first = String::new();
+    BufReader::new(child.stderr.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    drop(child.stdout.take());
+    // Only a guard against a hang: the flight takes a second or two.
+    let give_up = Instant::now() + Duration::from_secs(600);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if Instant::now() > give_up {
+            child.kill().unwrap();
+            panic!("the flight hung once its terminal was closed");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "{status} (first line: {first})");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["reached_goal"], true, "{summary}");
+}

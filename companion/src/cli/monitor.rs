@@ -56,7 +56,7 @@ pub fn monitor(a: MonitorArgs) -> Result<ExitCode> {
     let r = rt.block_on(run_monitor(opts))?;
     let senders = r.run.sources.len();
     let frames: u64 = r.run.sources.iter().map(|s| s.frames).sum();
-    println!(
+    companion::outln!(
         "monitor: {:.0} s, {senders} sender(s), {frames} frames, CPU {}",
         r.wall_s,
         r.cpu_s.map_or("-".into(), |c| format!(
@@ -65,9 +65,9 @@ pub fn monitor(a: MonitorArgs) -> Result<ExitCode> {
         ))
     );
     for l in r.verdict.lines() {
-        println!("{l}");
+        companion::outln!("{l}");
     }
-    println!(
+    companion::outln!(
         "{}: {}",
         if r.verdict.pass { "PASS" } else { "FAIL" },
         a.out.join("timing.json").display()

@@ -57,12 +57,12 @@ pub fn soak(a: SoakArgs) -> Result<ExitCode> {
     if let Outcome::Failed(why) = &r.outcome
         && r.summary.steps == 0
     {
-        eprintln!("error: {why}");
+        companion::errln!("error: {why}");
         return Ok(ExitCode::from(2));
     }
     let mut pass = true;
     let laps = r.legs as f64 / 2.0;
-    println!(
+    companion::outln!(
         "soak: {:.0} s of formation flight, {laps:.1} laps, {}",
         r.summary.sim_time_s,
         match &r.outcome {
@@ -76,7 +76,7 @@ pub fn soak(a: SoakArgs) -> Result<ExitCode> {
     );
     if !safe(&r) {
         pass = false;
-        println!(
+        companion::outln!(
             "FAIL safety: closest pair after the start {:.3} m (r_a {}), {} collision(s), least obstacle clearance {:.3} m",
             r.summary.min_pair_distance_after_start,
             r.summary.r_a,
@@ -86,11 +86,11 @@ pub fn soak(a: SoakArgs) -> Result<ExitCode> {
     }
     if let Some(v) = &r.verdict {
         for l in v.lines() {
-            println!("{l}");
+            companion::outln!("{l}");
         }
         pass &= v.pass;
     }
-    println!(
+    companion::outln!(
         "{}: {}",
         if pass { "PASS" } else { "FAIL" },
         a.out.join("timing.json").display()

@@ -280,7 +280,7 @@ async fn send_packed(
 }
 
 fn on_ctrl_c(core: &mut FlightCore, now: Duration) {
-    eprintln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
+    crate::errln!("Ctrl-C: stopping every vehicle (zero velocity, then hold mode)");
     core.interrupt(now);
 }
 
@@ -393,7 +393,7 @@ async fn fly_task(opts: FlyOptions) -> Result<FlyReport> {
     // datagram waits in its socket for the other side's turn to end, by design.
     let sockets = Sockets::bind(core.endpoints(), real_time).await?;
     let map = port_map(&specs, |i| sockets.local_addr(core.link_of(i)));
-    eprint!("{map}");
+    crate::err!("{map}");
 
     let mut rec = FlightRecord::create(sc, &opts.out, opts.soak.is_some(), real_time)?;
     let mut progress = opts.soak.is_some().then(ProgressLine::new);

@@ -31,7 +31,7 @@ impl ProgressLine {
             return;
         }
         if self.tty {
-            eprint!("\r{line}\x1b[K");
+            crate::err!("\r{line}\x1b[K");
             self.next = now + Duration::from_millis(500);
         } else {
             tracing::info!("{line}");
@@ -41,7 +41,7 @@ impl ProgressLine {
 
     pub(crate) fn done(&self) {
         if self.tty {
-            eprintln!();
+            crate::errln!();
         }
     }
 }

@@ -55,7 +55,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
     );
     let sockets = Sockets::bind(&opts.endpoints, false).await?;
     for (link, ep) in opts.endpoints.iter().enumerate() {
-        eprintln!("listening: {ep} (local {})", sockets.local_addr(link));
+        crate::errln!("listening: {ep} (local {})", sockets.local_addr(link));
     }
     let mut inbox = sockets.inbox(&clock);
     let mut tlog = Tlog::create(
@@ -101,7 +101,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
             }
             r = &mut ctrl_c => {
                 r.context("cannot listen for Ctrl-C")?;
-                eprintln!("Ctrl-C: stopping");
+                crate::errln!("Ctrl-C: stopping");
                 break;
             }
         }

@@ -265,6 +265,17 @@ struct Driver {
     turns: Option<Turns>,
 }
 
+/// The turn-taking ends with the driver, however it ends: a client waiting for its turn
+/// then hears that the sim is gone (a panic in the driver's task would otherwise leave it
+/// waiting forever, as a lock-stepped client has no clock of its own to time out on).
+impl Drop for Driver {
+    fn drop(&mut self) {
+        if let Some(t) = &self.turns {
+            t.close();
+        }
+    }
+}
+
 impl Driver {
     /// Advances the fleet and publishes the new sim time.
     fn advance(&mut self, now: Duration) {
@@ -374,9 +385,6 @@ impl Driver {
                 self.run_lockstep(timeout, pace, &mut data, &mut ctrl).await
             }
             TimeMode::Turns => self.run_turns(&mut ctrl).await,
-        }
-        if let Some(t) = &self.turns {
-            t.close();
         }
         if self.unsent > 0 {
             tracing::debug!(
