@@ -169,6 +169,7 @@ impl World {
 }
 
 /// Obstacle `k`'s closest boundary point to `p`, from the UAV's sightings where kept.
+#[inline]
 fn closest(k: usize, o: &Obstacle, p: Vec2, seen: Option<&mut Sightings>) -> Boundary {
     match (o, seen) {
         (Obstacle::Polygon(poly), Some(s)) => s.closest(k, poly, p),
@@ -194,6 +195,7 @@ impl Sightings {
         sightings
     }
 
+    #[inline]
     fn closest(&mut self, obstacle: usize, poly: &Polygon, p: Vec2) -> Boundary {
         if self.seen.len() <= obstacle {
             self.seen.resize_with(obstacle + 1, Sighting::default);
