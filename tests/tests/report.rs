@@ -5,22 +5,23 @@
 use companion::report::{FIGURES, INDEX_HTML, ReportError, SCENARIO_TOML, write_report};
 use companion::simulate::simulate_to_dir;
 use integration_tests::repo_path;
+use integration_tests::scratch::Scratch;
 use proto::Scenario;
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::OnceLock;
 
 /// Pixels of slack for integer pixel coordinates and stroke widths.
 const SLACK: f64 = 2.0;
 
-fn fresh_dir(name: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("report-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A test's own directory (by process and name, removed when the test passes): tests that
+/// ran in separate processes (nextest) once shared a directory and rewrote it under each other.
+fn fresh_dir(name: &str) -> Scratch {
+    Scratch::new("report", name)
 }
 
 struct Run {
-    dir: PathBuf,
+    dir: Scratch,
     scenario: Scenario,
     /// positions[k][i] as in trajectory.csv.
     positions: Vec<Vec<(f64, f64)>>,
@@ -55,14 +56,13 @@ fn run_and_report(config: &str, seed: u64, name: &str) -> Run {
     }
 }
 
-fn five_uavs() -> &'static Run {
-    static RUN: OnceLock<Run> = OnceLock::new();
-    RUN.get_or_init(|| run_and_report("configs/narrow-passage.toml", 3, "n5"))
+/// Each test runs its own: a run and its report take a few tens of milliseconds.
+fn five_uavs(test: &str) -> Run {
+    run_and_report("configs/narrow-passage.toml", 3, &format!("{test}-n5"))
 }
 
-fn three_uavs() -> &'static Run {
-    static RUN: OnceLock<Run> = OnceLock::new();
-    RUN.get_or_init(|| run_and_report("configs/table/scenario-1.toml", 2, "n3"))
+fn three_uavs(test: &str) -> Run {
+    run_and_report("configs/table/scenario-1.toml", 2, &format!("{test}-n3"))
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -193,7 +193,7 @@ fn biggest(rects: &[Rect]) -> Rect {
 
 #[test]
 fn every_figure_is_written_parses_renders_and_is_listed_in_the_index() {
-    for run in [five_uavs(), three_uavs()] {
+    for run in &[five_uavs("figures"), three_uavs("figures")] {
         let index = std::fs::read_to_string(run.dir.join(INDEX_HTML)).unwrap();
         for (file, _) in FIGURES {
             let path = run.dir.join(file);
@@ -241,7 +241,7 @@ fn every_figure_is_written_parses_renders_and_is_listed_in_the_index() {
 
 #[test]
 fn the_map_has_one_path_per_uav_square_metres_and_spans_the_data() {
-    for run in [five_uavs(), three_uavs()] {
+    for run in &[five_uavs("map"), three_uavs("map")] {
         let n = run.scenario.n;
         let fig = read_figure(&run.dir.join("trajectories.svg"));
         let map = biggest(&fig.plots);
@@ -346,7 +346,7 @@ fn assert_spans(fig: &Figure, file: &str, run: &Run) {
 
 #[test]
 fn time_series_span_their_axes_and_draw_every_pair() {
-    for run in [five_uavs(), three_uavs()] {
+    for run in &[five_uavs("series"), three_uavs("series")] {
         let n = run.scenario.n;
         for file in [
             "pair_distances.svg",
@@ -401,7 +401,7 @@ fn time_series_span_their_axes_and_draw_every_pair() {
 
 #[test]
 fn reconfiguration_has_a_count_and_a_lane_per_uav() {
-    for run in [five_uavs(), three_uavs()] {
+    for run in &[five_uavs("reconf"), three_uavs("reconf")] {
         let n = run.scenario.n;
         let fig = read_figure(&run.dir.join("reconfiguration.svg"));
         assert_eq!(fig.plots.len(), 2, "count and lanes");
@@ -450,7 +450,7 @@ fn reconfiguration_has_a_count_and_a_lane_per_uav() {
 
 #[test]
 fn the_report_needs_only_the_run_directory() {
-    let run = five_uavs();
+    let run = five_uavs("moved");
     // The scenario copy is the scenario.
     let copy = Scenario::load(&run.dir.join(SCENARIO_TOML)).unwrap();
     assert_eq!(copy.file, run.scenario.file);
@@ -488,7 +488,7 @@ fn a_missing_or_incomplete_run_directory_is_named_in_the_error() {
 
     let partial = fresh_dir("partial");
     std::fs::create_dir_all(&partial).unwrap();
-    let run = five_uavs();
+    let run = five_uavs("partial");
     for f in ["trajectory.csv", "metrics.csv", "summary.json"] {
         std::fs::copy(run.dir.join(f), partial.join(f)).unwrap();
     }
@@ -499,7 +499,7 @@ fn a_missing_or_incomplete_run_directory_is_named_in_the_error() {
 #[test]
 fn a_vehicle_lost_mid_flight_ends_its_path_and_its_pairs() {
     // A flight stops recording a vehicle it lost: drop UAV 4 from step 800 on.
-    let run = five_uavs();
+    let run = five_uavs("lost");
     let lost = fresh_dir("lost");
     std::fs::create_dir_all(&lost).unwrap();
     for f in ["metrics.csv", "summary.json", SCENARIO_TOML] {

@@ -7,50 +7,34 @@
 use companion::fly::{FlyOptions, SitlOptions, SoakRun, harness::fly_in_memory};
 use companion::report::{
     FIGURES, GAPS_SVG, HISTOGRAM_SVG, INDEX_HTML, INTERARRIVAL_SVG, LATENCY_CDF_SVG, RATE_SVG,
-    RSS_SVG, SCENARIO_TOML, TIMING_JSON, TIMING_JSONL, write_report,
+    RSS_SVG, TIMING_JSON, TIMING_JSONL, write_report,
 };
 use companion::simulate::simulate_to_dir;
 use companion::timing::verdict::{Judge, Verdict};
 use companion::timing::{RunTiming, SourceKey, Timing, TimingConfig, WindowReport};
 use integration_tests::repo_path;
+use integration_tests::scratch::Scratch;
 use proto::Scenario;
 use proto::autopilot::Flavour;
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 use std::time::Duration;
 
 const PLOT_BG: &str = "#FAFAFA";
 const POSITION: u32 = 32;
 
-fn fresh_dir(name: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("report-timing-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A test's own directory, made (by process and name, removed when the test passes): tests
+/// run in separate processes (nextest) once shared one base run and rewrote it under each
+/// other.
+fn fresh_dir(name: &str) -> Scratch {
+    Scratch::made("report-timing", name)
 }
 
-/// The files of a short offline run, into which the tests put their timing files.
-fn base_run() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let sc = Scenario::load(&repo_path("configs/table/scenario-1.toml")).unwrap();
-        let d = fresh_dir("base");
-        simulate_to_dir(&sc, 2, &d, || 0.0).unwrap();
-        d
-    })
-}
-
-fn run_dir_with(name: &str, jsonl: &str, json: &str) -> PathBuf {
+/// A short offline run with the given timing files beside it.
+fn run_dir_with(name: &str, jsonl: &str, json: &str) -> Scratch {
     let d = fresh_dir(name);
-    for f in [
-        "trajectory.csv",
-        "metrics.csv",
-        "summary.json",
-        SCENARIO_TOML,
-    ] {
-        std::fs::copy(base_run().join(f), d.join(f)).unwrap();
-    }
+    let sc = Scenario::load(&repo_path("configs/table/scenario-1.toml")).unwrap();
+    simulate_to_dir(&sc, 2, &d, || 0.0).unwrap();
     std::fs::write(d.join(TIMING_JSONL), jsonl).unwrap();
     std::fs::write(d.join(TIMING_JSON), json).unwrap();
     d
@@ -119,7 +103,7 @@ fn synthetic() -> Synthetic {
     }
 }
 
-fn write_synthetic(name: &str, s: &Synthetic) -> PathBuf {
+fn write_synthetic(name: &str, s: &Synthetic) -> Scratch {
     let jsonl: String = s
         .windows
         .iter()
@@ -359,7 +343,7 @@ fn every_timing_figure_is_drawn_with_a_line_per_vehicle_and_a_mark_per_gap() {
 fn a_soak_flown_in_memory_reports_its_timing() {
     let sc = Scenario::load(&repo_path("configs/soak.toml")).unwrap();
     let out = fresh_dir("soak");
-    let mut o = FlyOptions::new(sc, 1, out.clone());
+    let mut o = FlyOptions::new(sc, 1, out.to_path_buf());
     let mut sitl = SitlOptions::new(Flavour::Px4);
     sitl.kill = vec![(4, Duration::from_secs(30))];
     sitl.faults.loss = 0.02;
