@@ -73,6 +73,17 @@ impl Stepper {
         }
     }
 
+    /// The stepper of a flight: the safety filter closes gaps no faster than the mission's
+    /// time constant allows, as vehicles that lag their set-points need
+    /// (`mission.safety_time_constant_s`).
+    pub fn for_flight(scenario: &Scenario) -> Self {
+        let mut st = Self::new(scenario);
+        if let Some(safety) = &mut st.safety {
+            safety.filter.tau = scenario.file.mission.safety_time_constant_s;
+        }
+        st
+    }
+
     /// Periods stepped so far.
     pub fn step_index(&self) -> u64 {
         self.step

@@ -26,7 +26,11 @@ const VELOCITY_SETPOINTS_SEQUENTIAL_MATCH_M: f64 = 5.2e-6;
 fn matches_simulate(sc: &Scenario, flavour: Flavour, name: &str, tolerance: f64) {
     let mut o = SitlOptions::new(flavour);
     o.ideal = true;
-    let (r, out) = memory_flight(name, sc.clone(), o);
+    // Ideal vehicles need no more time to close a gap than the offline run's single
+    // integrators: with the profile's time constant the flight is the offline run.
+    let mut flown = sc.clone();
+    flown.file.mission.safety_time_constant_s = sc.params.profile.safety_time_constant;
+    let (r, out) = memory_flight(name, flown, o);
     assert_safe(&r, sc.params.r_a);
     let sim_dir = out_dir(&format!("sim-{name}"));
     let s = simulate_to_dir(sc, 1, &sim_dir, || 0.0).unwrap();
@@ -551,4 +555,31 @@ fn forged_frames_change_nothing_and_are_counted() {
         std::fs::read(out.join("trajectory.csv")).unwrap(),
         "the forged frames moved nothing"
     );
+}
+
+/// Ten vehicles through the narrow passage, flown with each autopilot's identified response
+/// (`docs/sitl.md`): safe, because the safety filter gives vehicles that answer late and
+/// overshoot the time to close a gap (`mission.safety_time_constant_s`). With the offline
+/// run's 0.25 s, the filter kept the references apart and the vehicles came to 8 and 1 cm of
+/// each other, with 6 collisions each; from n = 7 no flight of either model was safe.
+#[test]
+fn ten_vehicles_with_the_identified_responses_pass_safely() {
+    let mut file = narrow_passage().file;
+    file.formation.n = 10;
+    file.start.spread = 2.0;
+    let sc = Scenario::from_file(file, &repo_path("configs/narrow-passage.toml")).unwrap();
+    for flavour in [Flavour::Px4, Flavour::ArduPilot] {
+        let (r, _) = memory_flight(
+            &format!("ten-{flavour}"),
+            sc.clone(),
+            SitlOptions::new(flavour),
+        );
+        eprintln!(
+            "{flavour}: {} steps, closest pair after the start {:.3} m, least clearance {:.3} m",
+            r.summary.steps,
+            r.summary.min_pair_distance_after_start,
+            r.summary.min_obstacle_clearance
+        );
+        assert_safe(&r, sc.params.r_a);
+    }
 }

@@ -79,7 +79,7 @@ impl FlightCore {
             ),
             vehicles: vehicles.into_iter().map(Vehicle::new).collect(),
             formation: Formation::new(scenario, n, opts.soak),
-            stepper: Stepper::new(scenario),
+            stepper: Stepper::for_flight(scenario),
             lim,
             timers,
             phase: Phase::Startup,

@@ -105,6 +105,12 @@ pub struct MissionSection {
     /// Reference set-points: how far a vehicle's reference may run ahead of its measured
     /// position (m) before it is held back.
     pub tracking_leash_m: f64,
+    /// The safety filter's time constant in a flight (s), in place of the profile's
+    /// `safety_time_constant` (which the offline runs keep): a gap may close no faster than
+    /// in this time. Real vehicles answer a set-point a few tenths of a second late and
+    /// overshoot, so a filter that lets single integrators close a gap in 0.25 s lets
+    /// vehicles run into each other (`docs/fly.md`).
+    pub safety_time_constant_s: f64,
     /// MAVLink 2 signing key file (64 hex digits or 32 raw bytes), relative to the scenario
     /// file: everything sent is signed, and only correctly signed frames are accepted.
     pub signing_key: Option<PathBuf>,
@@ -131,6 +137,7 @@ impl Default for MissionSection {
             end_timeout_s: 60.0,
             setpoints: Setpoints::Reference,
             tracking_leash_m: 0.3,
+            safety_time_constant_s: 2.5,
             signing_key: None,
         }
     }

@@ -356,6 +356,7 @@ impl Validator<'_> {
             ("mission.settle_s", m.settle_s),
             ("mission.end_timeout_s", m.end_timeout_s),
             ("mission.tracking_leash_m", m.tracking_leash_m),
+            ("mission.safety_time_constant_s", m.safety_time_constant_s),
         ] {
             self.positive(name, v)?;
         }
