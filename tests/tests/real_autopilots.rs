@@ -44,13 +44,11 @@ impl Flight {
 /// The scenario of `configs/real/` for `flavour`, with its vehicles pointed at `ap` and
 /// `mission` lines appended.
 fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
-    let name = match ap.flavour {
-        Flavour::Px4 => "px4-sitl-3.toml",
-        Flavour::ArduPilot => "ardupilot-sitl-3.toml",
-    };
+    let n = ap.instances.len();
+    let name = format!("{}-sitl-{n}.toml", ap.flavour.name());
     let mut text = std::fs::read_to_string(repo_path(&format!("configs/real/{name}"))).unwrap();
     if ap.flavour == Flavour::ArduPilot {
-        for i in 0..3u16 {
+        for i in 0..n as u16 {
             text = text.replace(
                 &format!("udpin:127.0.0.1:{}", 14_550 + 10 * i),
                 &format!("udpin:127.0.0.1:{}", ARDUPILOT_BASE_PORT + 10 * i),
@@ -71,13 +69,14 @@ fn scenario(ap: &Autopilots, mission: &str, dir: &Path) -> PathBuf {
     file
 }
 
-/// [`fly`] against three fresh instances of `flavour`, flown once more on fresh ones when an
+/// [`fly`] against `n` fresh instances of `flavour` (`configs/real/FLAVOUR-sitl-N.toml`), flown once more on fresh ones when an
 /// autopilot reported a fault of its own simulation ([`Autopilots::own_fault`]: on a busy
 /// machine PX4's real-time simulation starves, and the flight then says nothing of the
 /// companion); `None` where the autopilot is not here. The instances are returned for the
 /// test's checks of their consoles, and stay alive until it ends.
 fn fly_fresh(
     flavour: Flavour,
+    n: usize,
     name: &str,
     mission: &str,
     args: &[&str],
@@ -86,7 +85,7 @@ fn fly_fresh(
     let mut attempt = 0;
     loop {
         attempt += 1;
-        let ap = Autopilots::start(flavour, 3, 1.0)?;
+        let ap = Autopilots::start(flavour, n, 1.0)?;
         let f = fly(name, &ap, mission, args, &on_formation);
         match ap.own_fault() {
             Some(fault) if attempt < ATTEMPTS => {
@@ -263,7 +262,7 @@ fn sleep_then(secs: f64) {
 
 #[test]
 fn px4_three_vehicles_pass_safely_and_land() {
-    let Some((ap, f)) = fly_fresh(Flavour::Px4, "px4-land", "", &["--land"], |_, _| {}) else {
+    let Some((ap, f)) = fly_fresh(Flavour::Px4, 3, "px4-land", "", &["--land"], |_, _| {}) else {
         return;
     };
     assert_safe_at_goal(&f, &ap);
@@ -276,25 +275,41 @@ fn px4_three_vehicles_pass_safely_and_land() {
     );
 }
 
-#[test]
-fn ardupilot_three_vehicles_pass_safely_and_hold() {
-    let Some((ap, f)) = fly_fresh(Flavour::ArduPilot, "ardupilot", "", &[], |_, _| {}) else {
+/// `n` real ArduCopters through the passage: safe at the goal, as the bundled SITL predicts,
+/// every one holding in BRAKE at the end.
+fn ardupilot_passes_safely_and_holds(n: usize, name: &str) {
+    let Some((ap, f)) = fly_fresh(Flavour::ArduPilot, n, name, "", &[], |_, _| {}) else {
         return;
     };
     assert_safe_at_goal(&f, &ap);
     assert_bundled_sitl_agrees(&f, &ap);
+    let systems: Vec<u8> = (1..=n as u8).collect();
     all_say(
         &f,
         "reached the goal",
         |s| format!("system {s}: holding in BRAKE"),
-        &[1, 2, 3],
+        &systems,
     );
+}
+
+#[test]
+fn ardupilot_three_vehicles_pass_safely_and_hold() {
+    ardupilot_passes_safely_and_holds(3, "ardupilot");
+}
+
+/// Seven vehicles, where the flight's safety time constant is what keeps them apart: with the
+/// offline run's 0.25 s a pair of these came to 0.09 m (exit 3) in two runs out of two; with
+/// the default 2.5 s, 0.50 m (`docs/fly.md`). ArduCopter instances are light enough for seven
+/// to run in real time on two cores; seven PX4 ones are not.
+#[test]
+fn ardupilot_seven_vehicles_pass_safely_and_hold() {
+    ardupilot_passes_safely_and_holds(7, "ardupilot-7");
 }
 
 #[test]
 fn px4_leader_killed_mid_flight_the_others_reform_and_finish() {
     // The leader (slot 1, system 2) dies 8 s into the formation flight.
-    let Some((ap, f)) = fly_fresh(Flavour::Px4, "px4-kill", "", &[], |_, ap| {
+    let Some((ap, f)) = fly_fresh(Flavour::Px4, 3, "px4-kill", "", &[], |_, ap| {
         sleep_then(8.0);
         ap.kill(1);
     }) else {
@@ -308,7 +323,7 @@ fn px4_leader_killed_mid_flight_the_others_reform_and_finish() {
 
 #[test]
 fn px4_ctrl_c_sends_every_vehicle_to_hold() {
-    let Some((_ap, f)) = fly_fresh(Flavour::Px4, "px4-ctrl-c", "", &[], |child, _| {
+    let Some((_ap, f)) = fly_fresh(Flavour::Px4, 3, "px4-ctrl-c", "", &[], |child, _| {
         sleep_then(5.0);
         let _ = Command::new("kill")
             .args(["-INT", &child.id().to_string()])
@@ -329,6 +344,7 @@ fn px4_ctrl_c_sends_every_vehicle_to_hold() {
 fn px4_hold_all_holds_the_rest_when_one_is_lost() {
     let Some((_ap, f)) = fly_fresh(
         Flavour::Px4,
+        3,
         "px4-hold-all",
         "on_vehicle_lost = \"hold_all\"",
         &[],
@@ -353,6 +369,7 @@ fn ardupilot_land_all_lands_the_rest_when_one_is_lost() {
     let t0 = Instant::now();
     let Some((_ap, f)) = fly_fresh(
         Flavour::ArduPilot,
+        3,
         "ardupilot-land-all",
         "on_vehicle_lost = \"land_all\"",
         &[],
