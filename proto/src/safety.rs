@@ -14,11 +14,14 @@
 //! the paper's commands.
 
 use crate::geom::{TINY, Vec2, pair_fallback, saturate};
-use crate::grid::pairs_within;
+use crate::grid::NearPairs;
 use crate::world::{Gate, Sightings, World};
 
 /// Sweeps over all constraints per step, at most; they stop once none is violated.
 const SWEEPS: usize = 24;
+/// The candidate pairs are those within the range plus this (m) when they were listed: at
+/// 2 m/s no UAV moves half of it in less than a dozen 20 ms steps.
+const NEAR_SKIN: f64 = 1.0;
 /// A constraint violated by less than this (m/s) counts as met.
 const SLACK: f64 = 1e-6;
 
@@ -37,7 +40,14 @@ pub struct SafetyFilter {
 #[derive(Clone, Debug)]
 pub struct Safety {
     pub filter: SafetyFilter,
-    pairs: Vec<(usize, usize)>,
+    /// The candidate pairs, kept across steps while the UAVs move little: a grid and a sort
+    /// of every pair within the range at every step were most of a 250-vehicle flight's time.
+    near: Option<NearPairs>,
+    /// Each candidate pair's constraint: the positions hold during a step's sweeps, so each
+    /// pair's direction and least separation rate (a root and two divisions) are found once,
+    /// not at every sweep. With a flight's 2.5 s time constant a pair 10 m apart can be
+    /// constrained, and 250 vehicles have tens of thousands of candidate pairs.
+    constraints: Vec<PairConstraint>,
     /// Each UAV's sightings of the polygons: every sweep, and the next step, look from nearly
     /// the same place.
     sightings: Vec<Sightings>,
@@ -47,7 +57,8 @@ impl Safety {
     pub fn new(filter: SafetyFilter) -> Self {
         Self {
             filter,
-            pairs: Vec::new(),
+            near: None,
+            constraints: Vec::new(),
             sightings: Vec::new(),
         }
     }
@@ -65,14 +76,32 @@ impl Safety {
     pub fn apply(&mut self, p: &[Vec2], u: &mut [Vec2], world: &World) {
         let f = self.filter;
         let clear = self.obstacle_range();
-        pairs_within(p, self.pair_range(), &mut self.pairs);
+        let range = self.pair_range();
+        let near = match &mut self.near {
+            Some(near) if near.radius() == range => near,
+            slot => slot.insert(NearPairs::new(range, NEAR_SKIN)),
+        };
+        // The pairs within the range, in ascending order: those `pairs_within` would give,
+        // by the same distance.
+        self.constraints.clear();
+        for &(i, j) in near.candidates(p) {
+            // The distance first: the skin's pairs beyond the range need no direction.
+            if (p[i] - p[j]).norm() < range {
+                let (n, d) = separation(p, i, j);
+                self.constraints.push(PairConstraint {
+                    i: i as u32,
+                    j: j as u32,
+                    n,
+                    min: -(d - f.r_safe) / f.tau,
+                });
+            }
+        }
         let seen = Sightings::one_each(&mut self.sightings, p.len());
         for _ in 0..SWEEPS {
             let mut violated = false;
-            for &(i, j) in &self.pairs {
-                let (n, d) = separation(p, i, j);
+            for &PairConstraint { i, j, n, min } in &self.constraints {
+                let (i, j) = (i as usize, j as usize);
                 let s = n.dot(&(u[i] - u[j]));
-                let min = -(d - f.r_safe) / f.tau;
                 if s < min - SLACK {
                     violated = true;
                     let half = n * (0.5 * (min - s));
@@ -117,6 +146,15 @@ impl Safety {
         }
         saturate(u, f.v_max)
     }
+}
+
+/// UAVs `i` and `j` may not close along `n` (from j to i) faster than `-min`.
+#[derive(Clone, Copy, Debug)]
+struct PairConstraint {
+    i: u32,
+    j: u32,
+    n: Vec2,
+    min: f64,
 }
 
 /// `u` with every obstacle within `range` of `p` kept at the filter's clearance.
@@ -234,5 +272,47 @@ mod tests {
         let c = w.clearance(p);
         assert!(c > 0.09, "clearance {c}");
         assert!(p.x > 13.0, "still moving along the corridor: {p:?}");
+    }
+
+    /// A filter kept across steps, whose candidate pairs are listed only now and then, gives
+    /// bit for bit what a filter that lists them afresh at every step gives: 150 UAVs
+    /// crowding a 12 m square at full speed, with a flight's 2.5 s time constant (pairs 10 m
+    /// apart constrained), for 60 steps.
+    #[test]
+    fn kept_candidates_filter_as_fresh_ones_do() {
+        let f = SafetyFilter {
+            tau: 2.5,
+            ..filter().filter
+        };
+        let mut kept = Safety::new(f);
+        let mut p: Vec<Vec2> = (0..150)
+            .map(|k| {
+                let t = k as f64;
+                v2(6.0 * (0.37 * t).sin(), 6.0 * (0.73 * t).cos())
+            })
+            .collect();
+        for step in 0..60 {
+            let mut u: Vec<Vec2> = p
+                .iter()
+                .enumerate()
+                .map(|(k, &q)| {
+                    let to = v2((k as f64 + step as f64).sin(), (k as f64 * 1.3).cos()) - q * 0.3;
+                    saturate(to * 4.0, f.v_max)
+                })
+                .collect();
+            let mut fresh = u.clone();
+            kept.apply(&p, &mut u, &World::default());
+            Safety::new(f).apply(&p, &mut fresh, &World::default());
+            for (a, b) in u.iter().zip(&fresh) {
+                assert_eq!(
+                    (a.x.to_bits(), a.y.to_bits()),
+                    (b.x.to_bits(), b.y.to_bits())
+                );
+            }
+            for (q, v) in p.iter_mut().zip(&u) {
+                *q += v * 0.02;
+            }
+        }
+        assert!(kept.near.as_ref().unwrap().builds() < 20);
     }
 }
