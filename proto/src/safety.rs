@@ -85,13 +85,14 @@ impl Safety {
         // by the same distance.
         self.constraints.clear();
         for &(i, j) in near.candidates(p) {
-            // The distance first: the skin's pairs beyond the range need no direction.
-            if (p[i] - p[j]).norm() < range {
-                let (n, d) = separation(p, i, j);
+            let diff = p[i] - p[j];
+            let d = diff.norm();
+            // The skin's pairs beyond the range need no direction.
+            if d < range {
                 self.constraints.push(PairConstraint {
                     i: i as u32,
                     j: j as u32,
-                    n,
+                    n: direction(diff, d, i, j),
                     min: -(d - f.r_safe) / f.tau,
                 });
             }
@@ -132,10 +133,12 @@ impl Safety {
         let seen = &mut Sightings::one_each(&mut self.sightings, p.len())[i];
         for _ in 0..SWEEPS {
             for j in 0..p.len() {
-                if j == i || (p[i] - p[j]).norm() >= range {
+                let diff = p[i] - p[j];
+                let d = diff.norm();
+                if j == i || d >= range {
                     continue;
                 }
-                let (n, d) = separation(p, i, j);
+                let n = direction(diff, d, i, j);
                 let min = -(d - f.r_safe) / f.tau;
                 let s = n.dot(&u);
                 if s < min {
@@ -177,14 +180,12 @@ fn keep_clear(
     u
 }
 
-/// Unit vector from UAV j to UAV i and their distance (a fixed direction when coincident).
-fn separation(p: &[Vec2], i: usize, j: usize) -> (Vec2, f64) {
-    let diff = p[i] - p[j];
-    let d = diff.norm();
+/// Unit vector from UAV j to UAV i along `diff = p_i - p_j` of norm `d` (a fixed direction when they coincide).
+fn direction(diff: Vec2, d: f64, i: usize, j: usize) -> Vec2 {
     if d > TINY {
-        (diff / d, d)
+        diff / d
     } else {
-        (pair_fallback(i, j), d)
+        pair_fallback(i, j)
     }
 }
 
