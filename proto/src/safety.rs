@@ -24,6 +24,8 @@ const SWEEPS: usize = 24;
 const NEAR_SKIN: f64 = 1.0;
 /// A constraint violated by less than this (m/s) counts as met.
 const SLACK: f64 = 1e-6;
+/// `Safety::skip_slack` unless set (m/s).
+const SKIP_SLACK: f64 = 0.2;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetyFilter {
@@ -51,6 +53,12 @@ pub struct Safety {
     /// Each UAV's sightings of the polygons: every sweep, and the next step, look from nearly
     /// the same place.
     sightings: Vec<Sightings>,
+    sweeps: Sweeps,
+    /// A constraint further than this (m/s) from its bound at a sweep over all of them is
+    /// left out of the sweeps after, until some command has moved half of it: at n = 250
+    /// most of a step's ten thousand constraints are far from their bounds, and a step takes
+    /// a dozen sweeps or more. Whatever it is, the commands come out bit for bit the same.
+    pub skip_slack: f64,
 }
 
 impl Safety {
@@ -60,6 +68,8 @@ impl Safety {
             near: None,
             constraints: Vec::new(),
             sightings: Vec::new(),
+            sweeps: Sweeps::default(),
+            skip_slack: SKIP_SLACK,
         }
     }
 
@@ -98,26 +108,35 @@ impl Safety {
             }
         }
         let seen = Sightings::one_each(&mut self.sightings, p.len());
-        for _ in 0..SWEEPS {
-            let mut violated = false;
-            for &PairConstraint { i, j, n, min } in &self.constraints {
-                let (i, j) = (i as usize, j as usize);
-                let s = n.dot(&(u[i] - u[j]));
-                if s < min - SLACK {
-                    violated = true;
-                    let half = n * (0.5 * (min - s));
-                    u[i] += half;
-                    u[j] -= half;
-                }
+        let s = &mut self.sweeps;
+        s.start(u.len());
+        // The first sweep goes over every constraint, and so does any after the commands
+        // have moved too far for those it left out to be sure of holding.
+        let mut full = true;
+        let mut sweeps = 0;
+        while sweeps < SWEEPS {
+            if !full {
+                s.save(u);
             }
-            for ((ui, &pi), seen) in u.iter_mut().zip(p).zip(seen.iter_mut()) {
-                let before = *ui;
-                *ui = keep_clear(f, clear, pi, *ui, world, seen);
-                violated |= *ui != before;
+            let violated = if full {
+                s.sweep_all(&self.constraints, self.skip_slack, u)
+            } else {
+                s.sweep_near(u)
+            };
+            let violated = s.keep_clear(f, clear, p, u, world, seen) | violated;
+            let moved = 2.0 * s.drift.iter().fold(0.0_f64, |m, &d| m.max(d));
+            if !full && moved >= self.skip_slack {
+                // A constraint left out may have been crossed: this sweep again, over all.
+                s.restore(u);
+                s.redone += 1;
+                full = true;
+                continue;
             }
+            sweeps += 1;
             if !violated {
                 break;
             }
+            full = moved >= self.skip_slack;
         }
         for ui in u.iter_mut() {
             *ui = saturate(*ui, f.v_max);
@@ -158,6 +177,120 @@ struct PairConstraint {
     j: u32,
     n: Vec2,
     min: f64,
+}
+
+/// The sweeps' scratch space, and what lets a sweep leave out constraints and UAVs that
+/// cannot change anything: a constraint `slack` m/s from its bound can only be crossed once
+/// its two commands have moved `slack` between them, and an obstacle check that left a
+/// command unchanged leaves it unchanged again.
+#[derive(Clone, Debug, Default)]
+struct Sweeps {
+    /// How far each command has moved (m/s, summed over its changes) since the last sweep
+    /// over all constraints began.
+    drift: Vec<f64>,
+    /// Whether the obstacles left each command as it is, and it has not changed since.
+    settled: Vec<bool>,
+    /// The constraints within the skip slack of their bounds at the last sweep over all.
+    near: Vec<PairConstraint>,
+    /// The commands, and which were settled, before a sweep over `near` alone, to sweep
+    /// again over all if that one turns out to have moved too far.
+    saved: Vec<Vec2>,
+    saved_settled: Vec<bool>,
+    /// Sweeps over `near` that were redone over all.
+    redone: u64,
+}
+
+impl Sweeps {
+    fn start(&mut self, n: usize) {
+        self.drift.clear();
+        self.drift.resize(n, 0.0);
+        self.settled.clear();
+        self.settled.resize(n, false);
+    }
+
+    fn save(&mut self, u: &[Vec2]) {
+        self.saved.clear();
+        self.saved.extend_from_slice(u);
+        self.saved_settled.clone_from(&self.settled);
+    }
+
+    fn restore(&mut self, u: &mut [Vec2]) {
+        u.copy_from_slice(&self.saved);
+        self.settled.clone_from(&self.saved_settled);
+    }
+
+    /// Settles every constraint in turn, keeping those within `skip` of their bounds in
+    /// `near`; whether any was violated.
+    fn sweep_all(&mut self, all: &[PairConstraint], skip: f64, u: &mut [Vec2]) -> bool {
+        self.drift.fill(0.0);
+        self.near.clear();
+        let mut violated = false;
+        for c in all {
+            let slack = self.settle(c, u);
+            violated |= slack == 0.0;
+            if slack < skip {
+                self.near.push(*c);
+            }
+        }
+        violated
+    }
+
+    fn sweep_near(&mut self, u: &mut [Vec2]) -> bool {
+        let mut violated = false;
+        for k in 0..self.near.len() {
+            let c = self.near[k];
+            violated |= self.settle(&c, u) == 0.0;
+        }
+        violated
+    }
+
+    /// Meets constraint `c` if it is violated (then 0), else how far it is from its bound.
+    #[inline]
+    fn settle(&mut self, c: &PairConstraint, u: &mut [Vec2]) -> f64 {
+        let (i, j) = (c.i as usize, c.j as usize);
+        let s = c.n.dot(&(u[i] - u[j]));
+        if s < c.min - SLACK {
+            let k = 0.5 * (c.min - s);
+            let half = c.n * k;
+            u[i] += half;
+            u[j] -= half;
+            self.drift[i] += k;
+            self.drift[j] += k;
+            self.settled[i] = false;
+            self.settled[j] = false;
+            0.0
+        } else {
+            // Never 0: met constraints are told from corrected ones.
+            (s - c.min).max(f64::MIN_POSITIVE)
+        }
+    }
+
+    /// Keeps every UAV that is not settled clear of the obstacles; whether any moved.
+    fn keep_clear(
+        &mut self,
+        f: SafetyFilter,
+        range: f64,
+        p: &[Vec2],
+        u: &mut [Vec2],
+        world: &World,
+        seen: &mut [Sightings],
+    ) -> bool {
+        let mut moved = false;
+        for (i, ui) in u.iter_mut().enumerate() {
+            if self.settled[i] {
+                continue;
+            }
+            let before = *ui;
+            *ui = keep_clear(f, range, p[i], before, world, &mut seen[i]);
+            if *ui != before {
+                moved = true;
+                self.drift[i] += (*ui - before).norm();
+            } else {
+                self.settled[i] = true;
+            }
+        }
+        moved
+    }
 }
 
 /// `u` with every obstacle within `range` of `p` kept at the filter's clearance.
@@ -315,5 +448,67 @@ mod tests {
             }
         }
         assert!(kept.near.as_ref().unwrap().builds() < 20);
+    }
+
+    /// Leaving constraints out of the sweeps changes nothing: with no skipping (every sweep
+    /// over all, the plain Gauss-Seidel), the default, a slack so small that sweeps are
+    /// often redone, and none left out, two crowds of 60 UAVs flying head-on into each other
+    /// in the narrow passage's funnel come out bit for bit the same for 100 steps, at the
+    /// offline and the flights' time constants.
+    #[test]
+    fn constraints_left_out_change_no_command() {
+        let w = World::new(narrow_passage(0.7));
+        for tau in [0.25, 2.5] {
+            let f = SafetyFilter {
+                tau,
+                ..filter().filter
+            };
+            let mut filters: Vec<Safety> = [0.0, SKIP_SLACK, 0.01, 1.0, f64::INFINITY]
+                .into_iter()
+                .map(|skip| Safety {
+                    skip_slack: skip,
+                    ..Safety::new(f)
+                })
+                .collect();
+            let mut p: Vec<Vec2> = (0..120)
+                .map(|k| {
+                    let side = if k < 60 { -1.0 } else { 1.0 };
+                    let m = k % 60;
+                    v2(side * (1.0 + 0.45 * (m % 6) as f64), 0.45 * (m / 6) as f64)
+                })
+                .collect();
+            let mut changed = 0;
+            for step in 0..100 {
+                let u0: Vec<Vec2> = p
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &q)| {
+                        let to = if k < 60 { v2(6.0, 2.0) } else { v2(-6.0, 2.0) };
+                        let wobble = v2((k as f64 + step as f64).sin(), (k as f64 * 1.3).cos());
+                        saturate((to - q) * 2.0 + wobble * 0.5, f.v_max)
+                    })
+                    .collect();
+                let outs: Vec<Vec<Vec2>> = filters
+                    .iter_mut()
+                    .map(|s| {
+                        let mut u = u0.clone();
+                        s.apply(&p, &mut u, &w);
+                        u
+                    })
+                    .collect();
+                let bits = |v: &Vec2| (v.x.to_bits(), v.y.to_bits());
+                for o in &outs[1..] {
+                    let differ = o.iter().zip(&outs[0]).position(|(a, b)| bits(a) != bits(b));
+                    assert_eq!(differ, None, "tau {tau}, step {step}: first UAV to differ");
+                }
+                changed += outs[0].iter().zip(&u0).filter(|(a, b)| a != b).count();
+                for (q, v) in p.iter_mut().zip(&outs[0]) {
+                    *q += v * 0.02;
+                }
+            }
+            // The filter had work to do, and sweeps left constraints out and were redone.
+            assert!(changed > 1000, "{changed} commands changed");
+            assert!(filters[3].sweeps.redone > 0);
+        }
     }
 }
