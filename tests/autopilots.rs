@@ -245,6 +245,13 @@ impl Drop for Autopilots {
         }
         let _ = self.parent.kill();
         let _ = self.parent.wait();
+        if self.flavour == Flavour::Px4 {
+            // PX4 leaves its command socket behind in /tmp, one per instance index.
+            for i in &self.instances {
+                let index = i.system_id - 1;
+                let _ = std::fs::remove_file(format!("/tmp/px4-sock-{index}"));
+            }
+        }
         // Let the ports go before the next set binds them.
         std::thread::sleep(Duration::from_millis(500));
     }
