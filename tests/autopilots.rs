@@ -227,10 +227,12 @@ impl Autopilots {
     }
 }
 
+/// Sends `sig` to `pid`; quietly, since the KILL after a TERM finds most instances gone.
 fn signal(pid: u32, sig: &str) {
     let _ = Command::new("kill")
         .arg(format!("-{sig}"))
         .arg(pid.to_string())
+        .stderr(Stdio::null())
         .status();
 }
 
