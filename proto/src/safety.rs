@@ -38,6 +38,14 @@ pub struct SafetyFilter {
     pub v_max: f64,
 }
 
+impl SafetyFilter {
+    /// The least separation rate (m/s) allowed at a gap `gap` from one to be kept at `kept`:
+    /// what closes it no faster than in the time constant.
+    fn least_rate(&self, gap: f64, kept: f64) -> f64 {
+        -(gap - kept) / self.tau
+    }
+}
+
 /// The filter with its scratch space.
 #[derive(Clone, Debug)]
 pub struct Safety {
@@ -103,7 +111,7 @@ impl Safety {
                     i: i as u32,
                     j: j as u32,
                     n: direction(diff, d, i, j),
-                    min: -(d - f.r_safe) / f.tau,
+                    min: f.least_rate(d, f.r_safe),
                 });
             }
         }
@@ -158,7 +166,7 @@ impl Safety {
                     continue;
                 }
                 let n = direction(diff, d, i, j);
-                let min = -(d - f.r_safe) / f.tau;
+                let min = f.least_rate(d, f.r_safe);
                 let s = n.dot(&u);
                 if s < min {
                     u += n * (min - s);
@@ -226,7 +234,7 @@ impl Sweeps {
         self.near.clear();
         let mut violated = false;
         for c in all {
-            let slack = self.settle(c, u);
+            let slack = settle(c, u, &mut self.drift, &mut self.settled);
             violated |= slack == 0.0;
             if slack < skip {
                 self.near.push(*c);
@@ -237,32 +245,10 @@ impl Sweeps {
 
     fn sweep_near(&mut self, u: &mut [Vec2]) -> bool {
         let mut violated = false;
-        for k in 0..self.near.len() {
-            let c = self.near[k];
-            violated |= self.settle(&c, u) == 0.0;
+        for c in &self.near {
+            violated |= settle(c, u, &mut self.drift, &mut self.settled) == 0.0;
         }
         violated
-    }
-
-    /// Meets constraint `c` if it is violated (then 0), else how far it is from its bound.
-    #[inline]
-    fn settle(&mut self, c: &PairConstraint, u: &mut [Vec2]) -> f64 {
-        let (i, j) = (c.i as usize, c.j as usize);
-        let s = c.n.dot(&(u[i] - u[j]));
-        if s < c.min - SLACK {
-            let k = 0.5 * (c.min - s);
-            let half = c.n * k;
-            u[i] += half;
-            u[j] -= half;
-            self.drift[i] += k;
-            self.drift[j] += k;
-            self.settled[i] = false;
-            self.settled[j] = false;
-            0.0
-        } else {
-            // Never 0: met constraints are told from corrected ones.
-            (s - c.min).max(f64::MIN_POSITIVE)
-        }
     }
 
     /// Keeps every UAV that is not settled clear of the obstacles; whether any moved.
@@ -293,6 +279,28 @@ impl Sweeps {
     }
 }
 
+/// Meets constraint `c` if it is violated (then 0), else how far it is from its bound; a
+/// correction moves both commands, which `drift` counts and `settled` forgets.
+#[inline]
+fn settle(c: &PairConstraint, u: &mut [Vec2], drift: &mut [f64], settled: &mut [bool]) -> f64 {
+    let (i, j) = (c.i as usize, c.j as usize);
+    let s = c.n.dot(&(u[i] - u[j]));
+    if s < c.min - SLACK {
+        let k = 0.5 * (c.min - s);
+        let half = c.n * k;
+        u[i] += half;
+        u[j] -= half;
+        drift[i] += k;
+        drift[j] += k;
+        settled[i] = false;
+        settled[j] = false;
+        0.0
+    } else {
+        // Never 0: met constraints are told from corrected ones.
+        (s - c.min).max(f64::MIN_POSITIVE)
+    }
+}
+
 /// `u` with every obstacle within `range` of `p` kept at the filter's clearance.
 fn keep_clear(
     f: SafetyFilter,
@@ -304,7 +312,7 @@ fn keep_clear(
 ) -> Vec2 {
     world.for_each_sensed(p, range, Gate::Strict, Some(seen), |b| {
         let n = b.outward();
-        let min = -(b.signed_distance() - f.clearance) / f.tau;
+        let min = f.least_rate(b.signed_distance(), f.clearance);
         let s = n.dot(&u);
         if s < min {
             u += n * (min - s);
@@ -313,7 +321,8 @@ fn keep_clear(
     u
 }
 
-/// Unit vector from UAV j to UAV i along `diff = p_i - p_j` of norm `d` (a fixed direction when they coincide).
+/// Unit vector from UAV j to UAV i along `diff = p_i - p_j` of norm `d` (a fixed direction
+/// when they coincide).
 fn direction(diff: Vec2, d: f64, i: usize, j: usize) -> Vec2 {
     if d > TINY {
         diff / d
@@ -408,6 +417,11 @@ mod tests {
         assert!(p.x > 13.0, "still moving along the corridor: {p:?}");
     }
 
+    /// A command's exact bits, to compare filters that must agree bit for bit.
+    fn bits(v: &Vec2) -> (u64, u64) {
+        (v.x.to_bits(), v.y.to_bits())
+    }
+
     /// A filter kept across steps, whose candidate pairs are listed only now and then, gives
     /// bit for bit what a filter that lists them afresh at every step gives: 150 UAVs
     /// crowding a 12 m square at full speed, with a flight's 2.5 s time constant (pairs 10 m
@@ -438,10 +452,7 @@ mod tests {
             kept.apply(&p, &mut u, &World::default());
             Safety::new(f).apply(&p, &mut fresh, &World::default());
             for (a, b) in u.iter().zip(&fresh) {
-                assert_eq!(
-                    (a.x.to_bits(), a.y.to_bits()),
-                    (b.x.to_bits(), b.y.to_bits())
-                );
+                assert_eq!(bits(a), bits(b));
             }
             for (q, v) in p.iter_mut().zip(&u) {
                 *q += v * 0.02;
@@ -496,7 +507,6 @@ mod tests {
                         u
                     })
                     .collect();
-                let bits = |v: &Vec2| (v.x.to_bits(), v.y.to_bits());
                 for o in &outs[1..] {
                     let differ = o.iter().zip(&outs[0]).position(|(a, b)| bits(a) != bits(b));
                     assert_eq!(differ, None, "tau {tau}, step {step}: first UAV to differ");
