@@ -32,7 +32,7 @@ pub fn goal(p: Vec2, p_goal: Vec2, k_g: f64, speed_limit: Option<f64>, deadband:
 /// `k_o` is the effective gain (k_o times the profile's factor). With a guard, the distance is
 /// clamped to it and a UAV inside an obstacle is pushed out as hard as the guard allows; without
 /// it the published formula applies, including its inward push from inside.
-#[inline]
+#[inline(always)]
 pub fn obstacle(b: &Boundary, k_o: f64, r_s: f64, gate: Gate, guard: Option<f64>) -> Vec2 {
     // k_o (1/d^2 - 1/r_s^2) along the direction, as k_o (r_s^2 - d^2) / (r_s^2 d^2) over one
     // division with the direction's norm (`along`).

@@ -76,6 +76,7 @@ pub fn pair_fallback(i: usize, j: usize) -> Vec2 {
 /// Finite input is clipped by norm. Non-finite input (an unguarded singular term) keeps the
 /// sign of its infinite components and becomes a full-speed command along them; NaN
 /// components count as zero. This is the last line that keeps NaN out of every set-point.
+#[inline]
 pub fn saturate(v: Vec2, v_max: f64) -> Vec2 {
     if v.x.is_finite() && v.y.is_finite() {
         let n = v.norm();

@@ -129,6 +129,7 @@ impl World {
     /// Calls `f` with the closest boundary point of every obstacle a UAV at `p` senses within `r_s`.
     /// A UAV inside an obstacle always senses it. With `seen`, the UAV's sightings of the
     /// polygons answer where they hold, with the same bits, and are kept up to date.
+    #[inline]
     pub fn for_each_sensed(
         &self,
         p: Vec2,
@@ -139,6 +140,11 @@ impl World {
     ) {
         for (k, o) in self.obstacles.iter().enumerate() {
             if o.surely_beyond(p, r_s) {
+                continue;
+            }
+            if let (Obstacle::Polygon(poly), Some(s)) = (o, seen.as_deref())
+                && s.proves_beyond(k, poly, p, r_s)
+            {
                 continue;
             }
             let b = closest(k, o, p, seen.as_deref_mut());
@@ -193,6 +199,14 @@ impl Sightings {
             sightings.resize_with(n, Sightings::default);
         }
         sightings
+    }
+
+    /// Whether UAV's sighting of polygon `obstacle` proves it beyond `range` from `p`.
+    #[inline]
+    fn proves_beyond(&self, obstacle: usize, poly: &Polygon, p: Vec2, range: f64) -> bool {
+        self.seen
+            .get(obstacle)
+            .is_some_and(|s| s.proves_beyond(poly, p, range))
     }
 
     #[inline]

@@ -219,6 +219,7 @@ impl Polygon {
 
     /// Squared distance from `p` to the bounding box: a cheap lower bound of the squared
     /// distance to the polygon.
+    #[inline]
     pub(super) fn bbox_distance2(&self, p: Vec2) -> f64 {
         let dx = (self.bbox_min.x - p.x).max(0.0).max(p.x - self.bbox_max.x);
         let dy = (self.bbox_min.y - p.y).max(0.0).max(p.y - self.bbox_max.y);
@@ -235,6 +236,7 @@ struct Search {
 }
 
 impl Search {
+    #[inline]
     fn boundary(&self, p: Vec2, inside: bool) -> Boundary {
         Boundary::from_closest(p, self.point, inside, self.normal)
     }

@@ -31,6 +31,10 @@ pub struct Sighting {
     from: Vec2,
     /// Squared radius around `from` within which the sighting holds; negative: nowhere.
     reach2: f64,
+    /// Below the distance to the boundary from anywhere the sighting holds (`d1 - reach`,
+    /// less the margin): a UAV that far out senses nothing of the polygon, and its search
+    /// is skipped.
+    lower: f64,
     inside: bool,
     /// Ascending edge indices.
     candidates: Vec<usize>,
@@ -42,6 +46,7 @@ impl Default for Sighting {
             polygon: 0,
             from: Vec2::zeros(),
             reach2: -1.0,
+            lower: f64::NEG_INFINITY,
             inside: false,
             candidates: Vec::new(),
         }
@@ -52,12 +57,20 @@ impl Sighting {
     fn holds(&self, polygon: &Polygon, p: Vec2) -> bool {
         self.polygon == polygon.id && (p - self.from).norm_squared() < self.reach2
     }
+
+    /// Whether the sighting proves `p` outside the polygon and farther than `range` from its
+    /// boundary (so that no gate, strict or inclusive, admits it).
+    #[inline]
+    pub(in crate::world) fn proves_beyond(&self, polygon: &Polygon, p: Vec2, range: f64) -> bool {
+        !self.inside && self.lower > range && self.holds(polygon, p)
+    }
 }
 
 impl Polygon {
     /// [`Polygon::closest`], bit for bit, through `seen`, a sighting of this polygon or of
     /// another: its candidate edges while it holds, else a full search that replaces it.
     /// `distances` is scratch space.
+    #[inline(always)]
     pub(in crate::world) fn closest_seen(
         &self,
         p: Vec2,
@@ -68,6 +81,13 @@ impl Polygon {
             let s = self.search(p, seen.candidates.iter().copied(), |_| {});
             return s.boundary(p, seen.inside);
         }
+        self.sight(p, seen, distances)
+    }
+
+    /// A full search from `p` that replaces the sighting: out of line, so that the answers
+    /// from a sighting, most of them, inline into the behaviour stack.
+    #[inline(never)]
+    fn sight(&self, p: Vec2, seen: &mut Sighting, distances: &mut Vec<f64>) -> Boundary {
         distances.clear();
         let s = self.search(p, 0..self.segments.len(), |d| distances.push(d));
         let inside = self.contains(p);
@@ -81,6 +101,11 @@ impl Polygon {
         seen.polygon = self.id;
         seen.from = p;
         seen.reach2 = if reach > 0.0 { reach * reach } else { -1.0 };
+        seen.lower = if reach > 0.0 {
+            d1 - reach - margin
+        } else {
+            f64::NEG_INFINITY
+        };
         seen.inside = inside;
         seen.candidates.clear();
         seen.candidates.extend(
@@ -143,11 +168,12 @@ mod tests {
     /// millimetre to a metre, each point searched through the sighting left by the one
     /// before: every answer is the full search's, bit for bit. Where the steps are a UAV's in
     /// a control period, most answers come from the sighting, and from under a third of the
-    /// edges of a many-edged polygon.
+    /// edges of a many-edged polygon. Where a sighting proves a point out of range, the full
+    /// search agrees.
     #[test]
     fn a_sighting_answers_as_the_full_search_does() {
         for poly in polygons() {
-            let (mut held, mut searched, mut looked_at) = (0, 0, 0);
+            let (mut held, mut searched, mut looked_at, mut proved) = (0, 0, 0, 0);
             for (k, step) in [0.001, 0.02, 0.1, 1.0].into_iter().enumerate() {
                 let (mut seen, mut scratch) = (Sighting::default(), Vec::new());
                 // A Lissajous figure over the polygon and a margin around it.
@@ -157,8 +183,15 @@ mod tests {
                     let t = n as f64 * step / half.x.max(half.y) + k as f64;
                     let p = c + v2(half.x * t.sin(), half.y * (1.37 * t).sin());
                     let before = seen.clone();
-                    let got = poly.closest_seen(p, &mut seen, &mut scratch);
                     let want = poly.closest(p);
+                    // What the sighting proves beyond a range, the full search confirms.
+                    for range in [0.5, 1.0, 2.0] {
+                        if seen.proves_beyond(&poly, p, range) {
+                            proved += 1;
+                            assert!(!want.inside && want.distance > range, "{p:?} {range}");
+                        }
+                    }
+                    let got = poly.closest_seen(p, &mut seen, &mut scratch);
                     assert_eq!(got.point.x.to_bits(), want.point.x.to_bits(), "{p:?}");
                     assert_eq!(got.point.y.to_bits(), want.point.y.to_bits(), "{p:?}");
                     assert_eq!(got, want, "{p:?}");
@@ -174,6 +207,8 @@ mod tests {
                 }
             }
             let n = poly.segments.len();
+            // The walks go up to 2 m outside: some of their points are proved far.
+            assert!(proved > 1000, "{n} edges: {proved} proved beyond");
             assert!(
                 held > 4 * searched,
                 "{n} edges: held {held}, searched {searched}"
