@@ -8,7 +8,7 @@ use super::routing::RouteStats;
 use super::timing::VehicleTiming;
 use super::tlog::Tlog;
 use crate::metrics::{RunEnd, Summary};
-use crate::output::{RunWriter, write_json};
+use crate::output::{RunWriter, write_json_compact};
 use crate::timing::RunTiming;
 use crate::timing::log::{Progress, WindowLog, rss_kib};
 use crate::timing::verdict::Verdict;
@@ -193,7 +193,7 @@ impl FlightRecord {
             run: &run,
         };
         let path = self.out.join("timing.json");
-        write_json(&path, &timing_json)?;
+        write_json_compact(&path, &timing_json)?;
         Ok(Finished {
             outcome,
             summary,

@@ -138,7 +138,7 @@ async fn monitor_task(opts: MonitorOptions) -> Result<MonitorReport> {
         "run": run,
     });
     let path = opts.out.join("timing.json");
-    crate::output::write_json(&path, &json)?;
+    crate::output::write_json_compact(&path, &json)?;
     Ok(MonitorReport {
         verdict,
         run,

@@ -115,10 +115,25 @@ impl RunWriter {
 /// Writes `value` as pretty JSON and a newline, straight into the file (no string or JSON tree
 /// of it first).
 pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    write_json_as(path, value, true)
+}
+
+/// [`write_json`] on one line: for files written for programs, such as a large flight's
+/// timing.json, where indentation quadrupled the size (9 MB at 250 vehicles) and was a
+/// fortieth of the whole flight's time.
+pub fn write_json_compact(path: &Path, value: &impl Serialize) -> Result<()> {
+    write_json_as(path, value, false)
+}
+
+fn write_json_as(path: &Path, value: &impl Serialize, pretty: bool) -> Result<()> {
     let cannot = || format!("cannot write {}", path.display());
     let f = File::create(path).with_context(cannot)?;
     let mut w = BufWriter::new(f);
-    serde_json::to_writer_pretty(&mut w, value).with_context(cannot)?;
+    if pretty {
+        serde_json::to_writer_pretty(&mut w, value).with_context(cannot)?;
+    } else {
+        serde_json::to_writer(&mut w, value).with_context(cannot)?;
+    }
     w.write_all(b"\n").with_context(cannot)?;
     w.flush().with_context(cannot)
 }
