@@ -117,12 +117,12 @@ fn lockstep_scale(root: &Path) {
             walls.push(wall);
             speed.push(sim / wall);
         }
-        let m = percentile(walls, 0.5);
-        let x = percentile(speed, 0.5);
+        let (m, fastest) = (percentile(walls.clone(), 0.5), percentile(walls, 0.0));
+        let (x, best) = (percentile(speed.clone(), 0.5), percentile(speed, 1.0));
         let rounds = (x * m / sc.run.dt) as usize;
         let floor = socket_floor(n, rounds);
         println!(
-            "fly_load/lockstep_{n}_px4_shared_ports: median {m:.2} s wall over 3 runs, {x:.1}x real time; socket floor for {rounds} periods of {n} + {n} datagrams {floor:.2} s: {:.2}x the floor",
+            "fly_load/lockstep_{n}_px4_shared_ports: median {m:.2} s wall over 3 runs (fastest {fastest:.2} s), {x:.1}x real time (best {best:.1}x); socket floor for {rounds} periods of {n} + {n} datagrams {floor:.2} s: {:.2}x the floor",
             m / floor
         );
     }
