@@ -201,7 +201,7 @@ impl Sightings {
         sightings
     }
 
-    /// Whether UAV's sighting of polygon `obstacle` proves it beyond `range` from `p`.
+    /// Whether the UAV's sighting of polygon `obstacle` proves it beyond `range` from `p`.
     #[inline]
     fn proves_beyond(&self, obstacle: usize, poly: &Polygon, p: Vec2, range: f64) -> bool {
         self.seen
