@@ -44,7 +44,9 @@ impl StepMetrics {
         } else {
             0.0
         };
-        let heading_sum = states.iter().fold(Vec2::zeros(), |acc, s| acc + s.dir);
+        let heading_sum = states
+            .iter()
+            .fold(Vec2::zeros(), |acc, s| acc + s.unit_dir());
         Self {
             formation_error,
             min_pair_distance: min_pair_distance(&positions, params.r_s),

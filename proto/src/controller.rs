@@ -14,9 +14,10 @@ pub struct UavState {
     pub p: Vec2,
     /// Last applied (saturated) velocity.
     pub v: Vec2,
-    /// Heading of the last applied velocity that had one, as a unit vector: the stack and the
-    /// order metric use the direction, so no step pays an `atan2` (or a `sin_cos` back) for
-    /// the angle; [`UavState::heading`] gives the angle for outputs.
+    /// The last applied velocity that had a heading, not normalised: the behaviour stack
+    /// reads a follower's heading never and the leader's from `v`, so only the outputs and
+    /// the order metric need it as a unit vector ([`UavState::unit_dir`]), and no step pays
+    /// a root and a division per UAV for it. Any non-zero vector along the heading will do.
     pub dir: Vec2,
 }
 
@@ -49,15 +50,21 @@ impl UavState {
 
     /// Heading (rad) of the last applied velocity that had one (eq. 2).
     pub fn heading(&self) -> f64 {
-        self.dir.y.atan2(self.dir.x)
+        heading_along(self.dir)
+    }
+
+    /// The heading as a unit vector.
+    pub fn unit_dir(&self) -> Vec2 {
+        unit_along(self.dir)
     }
 
     /// Single-integrator step (eq. 1) with the heading of eq. 2; a UAV at rest keeps its heading.
+    #[inline]
     pub fn advance(&mut self, u: Vec2, dt: f64) {
         self.p += u * dt;
         self.v = u;
-        if let Some(d) = unit_heading(u) {
-            self.dir = d;
+        if has_heading(u) {
+            self.dir = u;
         }
     }
 }
@@ -148,12 +155,37 @@ pub struct FormationFrame {
     wings: WingBearings,
 }
 
-/// The unit vector along `v`, when `v` is long enough to have a heading (as
-/// [`crate::geom::heading_of`]).
+/// Below this speed (m/s) a velocity has no heading (as [`crate::geom::heading_of`]).
+const MIN_HEADING_SPEED: f64 = 1e-9;
+
+/// The largest squared norm whose root is at most [`MIN_HEADING_SPEED`]: `|v|^2 > this`
+/// exactly when `|v| > MIN_HEADING_SPEED` (the root is correctly rounded, so monotonic), and
+/// the test needs no root. Checked by `heading_threshold_is_exact`.
+const MAX_HEADINGLESS_NORM2: f64 = 1.000_000_000_000_000_3e-18;
+
+/// Whether `v` is long enough to have a heading: `v.norm() > MIN_HEADING_SPEED`, exactly.
+#[inline]
+fn has_heading(v: Vec2) -> bool {
+    v.norm_squared() > MAX_HEADINGLESS_NORM2
+}
+
+/// The unit vector along a [`UavState::dir`].
+fn unit_along(dir: Vec2) -> Vec2 {
+    unit_heading(dir).unwrap_or(Vec2::new(1.0, 0.0))
+}
+
+/// The heading (rad) of a [`UavState::dir`]: the angle of its unit vector, so that it does
+/// not depend on the speed the direction was kept at.
+pub fn heading_along(dir: Vec2) -> f64 {
+    let d = unit_along(dir);
+    d.y.atan2(d.x)
+}
+
+/// The unit vector along `v`, when `v` is long enough to have a heading.
 #[inline]
 fn unit_heading(v: Vec2) -> Option<Vec2> {
     let n = v.norm();
-    (n > 1e-9).then(|| v / n)
+    (n > MIN_HEADING_SPEED).then(|| v / n)
 }
 
 impl FormationFrame {
@@ -169,7 +201,7 @@ impl FormationFrame {
         let s = states[leader];
         let heading = unit_heading(s.v)
             .or_else(|| unit_heading(goal - s.p))
-            .unwrap_or(s.dir);
+            .unwrap_or_else(|| s.unit_dir());
         Self {
             leader,
             p_l: s.p,
@@ -459,6 +491,36 @@ mod tests {
         for (i, cmd) in out.iter().enumerate() {
             assert_eq!(*cmd, c.command(i, &states, &world, goal), "uav {i}");
         }
+    }
+
+    #[test]
+    fn heading_threshold_is_exact() {
+        let t = MAX_HEADINGLESS_NORM2;
+        assert!(t.sqrt() <= MIN_HEADING_SPEED);
+        assert!(f64::from_bits(t.to_bits() + 1).sqrt() > MIN_HEADING_SPEED);
+        // Around the threshold, the test without a root agrees with the norm.
+        for k in -1000i64..1000 {
+            let x = f64::from_bits((MIN_HEADING_SPEED.to_bits() as i64 + k) as u64);
+            for v in [
+                v2(x, 0.0),
+                v2(0.0, -x),
+                v2(x * 0.6, x * 0.8),
+                v2(x, x * 1e-5),
+            ] {
+                assert_eq!(has_heading(v), v.norm() > MIN_HEADING_SPEED, "{v:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn advance_keeps_the_heading_at_rest() {
+        let mut s = UavState::at(v2(0.0, 0.0));
+        s.advance(v2(0.0, 2.0), 0.02);
+        s.advance(v2(1e-10, 0.0), 0.02);
+        assert_eq!(s.unit_dir(), v2(0.0, 1.0));
+        assert!((s.heading() - std::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        s.advance(v2(-3.0, 0.0), 0.02);
+        assert_eq!(s.unit_dir(), v2(-1.0, 0.0));
     }
 
     #[test]

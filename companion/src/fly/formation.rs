@@ -346,10 +346,8 @@ impl FlightCore {
             return;
         }
         let yaw = self.lim.yaw.then(|| {
-            geom::heading_of(u).unwrap_or_else(|| {
-                let d = self.vehicles[k].dir;
-                d.y.atan2(d.x)
-            })
+            geom::heading_of(u)
+                .unwrap_or_else(|| proto::controller::heading_along(self.vehicles[k].dir))
         });
         let (v, mut cx) = self.split_vehicle(k);
         match mode {

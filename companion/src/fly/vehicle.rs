@@ -90,7 +90,8 @@ pub struct Vehicle {
     pub u: Vec2,
     /// Reference set-points: where the reference formation has this vehicle (formation frame).
     pub reference: Vec2,
-    /// Heading of the last applied velocity, as a unit vector.
+    /// Heading of the last applied velocity, as [`proto::UavState::dir`] keeps it (any
+    /// vector along it).
     pub dir: Vec2,
     /// Serial of the telemetry sample the last formation step used.
     pub used: Option<u64>,
