@@ -80,13 +80,10 @@ impl Obstacle {
     }
 
     /// Whether every point of the obstacle is certainly farther than `range` from `p`: a
-    /// cheap test that culls far obstacles. A polygon compares squared distances to its
-    /// bounding box, with a margin far above the rounding of the exact search, so that the
-    /// test needs no square root (roots and divisions share one unit, which the behaviour
-    /// stack keeps busy).
+    /// cheap test that culls far obstacles ([`Polygon::surely_beyond`] for a polygon).
     fn surely_beyond(&self, p: Vec2, range: f64) -> bool {
         match self {
-            Obstacle::Polygon(poly) => poly.bbox_distance2(p) > range * range * (1.0 + 1e-9),
+            Obstacle::Polygon(poly) => poly.surely_beyond(p, range),
             Obstacle::Circle { center, radius } => (p - center).norm() - radius > range,
         }
     }
@@ -139,15 +136,14 @@ impl World {
         mut f: impl FnMut(&Boundary),
     ) {
         for (k, o) in self.obstacles.iter().enumerate() {
-            if o.surely_beyond(p, r_s) {
-                continue;
-            }
-            if let (Obstacle::Polygon(poly), Some(s)) = (o, seen.as_deref())
-                && s.proves_beyond(k, poly, p, r_s)
-            {
-                continue;
-            }
-            let b = closest(k, o, p, seen.as_deref_mut());
+            let b = match (o, seen.as_deref_mut()) {
+                (Obstacle::Polygon(poly), Some(s)) => match s.sensed(k, poly, p, r_s) {
+                    Some(b) => b,
+                    None => continue,
+                },
+                _ if o.surely_beyond(p, r_s) => continue,
+                _ => o.closest(p),
+            };
             if b.inside || gate.admits(b.distance, r_s) {
                 f(&b);
             }
@@ -201,20 +197,26 @@ impl Sightings {
         sightings
     }
 
-    /// Whether the UAV's sighting of polygon `obstacle` proves it beyond `range` from `p`.
+    /// What the UAV senses of polygon `obstacle` within `range` ([`Polygon::sensed_seen`]).
     #[inline]
-    fn proves_beyond(&self, obstacle: usize, poly: &Polygon, p: Vec2, range: f64) -> bool {
-        self.seen
-            .get(obstacle)
-            .is_some_and(|s| s.proves_beyond(poly, p, range))
+    fn sensed(&mut self, obstacle: usize, poly: &Polygon, p: Vec2, range: f64) -> Option<Boundary> {
+        let (seen, distances) = self.sighting(obstacle);
+        poly.sensed_seen(p, range, seen, distances)
+    }
+
+    /// The sighting of polygon `obstacle`, made on first use, and the scratch space.
+    #[inline]
+    fn sighting(&mut self, obstacle: usize) -> (&mut Sighting, &mut Vec<f64>) {
+        if self.seen.len() <= obstacle {
+            self.seen.resize_with(obstacle + 1, Sighting::default);
+        }
+        (&mut self.seen[obstacle], &mut self.distances)
     }
 
     #[inline]
     fn closest(&mut self, obstacle: usize, poly: &Polygon, p: Vec2) -> Boundary {
-        if self.seen.len() <= obstacle {
-            self.seen.resize_with(obstacle + 1, Sighting::default);
-        }
-        poly.closest_seen(p, &mut self.seen[obstacle], &mut self.distances)
+        let (seen, distances) = self.sighting(obstacle);
+        poly.closest_seen(p, seen, distances)
     }
 }
 

@@ -217,6 +217,15 @@ impl Polygon {
         s
     }
 
+    /// Whether every point of the polygon is certainly farther than `range` from `p`. It
+    /// compares squared distances to the bounding box, with a margin far above the rounding
+    /// of the exact search, so that the test needs no square root (roots and divisions share
+    /// one unit, which the behaviour stack keeps busy).
+    #[inline]
+    pub(super) fn surely_beyond(&self, p: Vec2, range: f64) -> bool {
+        self.bbox_distance2(p) > range * range * (1.0 + 1e-9)
+    }
+
     /// Squared distance from `p` to the bounding box: a cheap lower bound of the squared
     /// distance to the polygon.
     #[inline]

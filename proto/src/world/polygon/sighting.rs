@@ -58,11 +58,11 @@ impl Sighting {
         self.polygon == polygon.id && (p - self.from).norm_squared() < self.reach2
     }
 
-    /// Whether the sighting proves `p` outside the polygon and farther than `range` from its
-    /// boundary (so that no gate, strict or inclusive, admits it).
+    /// Whether, where the sighting holds, the polygon is outside and farther than `range`
+    /// from its boundary (so that no gate, strict or inclusive, admits it).
     #[inline]
-    pub(in crate::world) fn proves_beyond(&self, polygon: &Polygon, p: Vec2, range: f64) -> bool {
-        !self.inside && self.lower > range && self.holds(polygon, p)
+    fn beyond(&self, range: f64) -> bool {
+        !self.inside && self.lower > range
     }
 }
 
@@ -78,10 +78,41 @@ impl Polygon {
         distances: &mut Vec<f64>,
     ) -> Boundary {
         if seen.holds(self, p) {
-            let s = self.search(p, seen.candidates.iter().copied(), |_| {});
-            return s.boundary(p, seen.inside);
+            return self.closest_held(p, seen);
         }
         self.sight(p, seen, distances)
+    }
+
+    /// What a UAV at `p` may sense of this polygon within `range`: [`Polygon::closest`], bit
+    /// for bit, through `seen` as [`Polygon::closest_seen`] does, or `None` where the
+    /// sighting or the bounding box proves the polygon out of range (outside and farther,
+    /// so that no gate admits it). A holding sighting answers first, which spares most calls
+    /// the bounding box.
+    #[inline(always)]
+    pub(in crate::world) fn sensed_seen(
+        &self,
+        p: Vec2,
+        range: f64,
+        seen: &mut Sighting,
+        distances: &mut Vec<f64>,
+    ) -> Option<Boundary> {
+        if seen.holds(self, p) {
+            if seen.beyond(range) {
+                return None;
+            }
+            return Some(self.closest_held(p, seen));
+        }
+        if self.surely_beyond(p, range) {
+            return None;
+        }
+        Some(self.sight(p, seen, distances))
+    }
+
+    /// The answer of a sighting that holds at `p`: its candidate edges alone.
+    #[inline(always)]
+    fn closest_held(&self, p: Vec2, seen: &Sighting) -> Boundary {
+        let s = self.search(p, seen.candidates.iter().copied(), |_| {});
+        s.boundary(p, seen.inside)
     }
 
     /// A full search from `p` that replaces the sighting: out of line, so that the answers
@@ -174,8 +205,11 @@ mod tests {
     fn a_sighting_answers_as_the_full_search_does() {
         for poly in polygons() {
             let (mut held, mut searched, mut looked_at, mut proved) = (0, 0, 0, 0);
+            let mut skipped = 0;
             for (k, step) in [0.001, 0.02, 0.1, 1.0].into_iter().enumerate() {
                 let (mut seen, mut scratch) = (Sighting::default(), Vec::new());
+                // A second sighting, kept by what a UAV sensing 2 m around it asks.
+                let mut sensing = Sighting::default();
                 // A Lissajous figure over the polygon and a margin around it.
                 let (lo, hi) = (poly.bbox_min, poly.bbox_max);
                 let (c, half) = ((lo + hi) * 0.5, (hi - lo) * 0.5 + v2(2.0, 2.0));
@@ -186,9 +220,16 @@ mod tests {
                     let want = poly.closest(p);
                     // What the sighting proves beyond a range, the full search confirms.
                     for range in [0.5, 1.0, 2.0] {
-                        if seen.proves_beyond(&poly, p, range) {
+                        if seen.holds(&poly, p) && seen.beyond(range) {
                             proved += 1;
                             assert!(!want.inside && want.distance > range, "{p:?} {range}");
+                        }
+                    }
+                    match poly.sensed_seen(p, 2.0, &mut sensing, &mut scratch) {
+                        Some(b) => assert_eq!(b, want, "{p:?}"),
+                        None => {
+                            assert!(!want.inside && want.distance > 2.0, "{p:?}");
+                            skipped += 1;
                         }
                     }
                     let got = poly.closest_seen(p, &mut seen, &mut scratch);
@@ -209,6 +250,7 @@ mod tests {
             let n = poly.segments.len();
             // The walks go up to 2 m outside: some of their points are proved far.
             assert!(proved > 1000, "{n} edges: {proved} proved beyond");
+            assert!(skipped > 1000, "{n} edges: {skipped} sensed nothing");
             assert!(
                 held > 4 * searched,
                 "{n} edges: held {held}, searched {searched}"
