@@ -217,7 +217,7 @@ impl Vehicle {
 
     /// Horizontal acceleration for one step of `dt`.
     fn horizontal(&mut self, ask: &Ask, dt: f64) -> [f64; 2] {
-        let m = self.cfg.model;
+        let m = &self.cfg.model;
         let p = [self.pos[0], self.pos[1]];
         let v = [self.vel[0], self.vel[1]];
         if !m.ideal {
@@ -245,7 +245,6 @@ impl Vehicle {
 
     fn step(&mut self, dt: f64, delay: Duration) {
         let t = self.t;
-        let m = self.cfg.model;
         self.physical_transitions();
         self.update_applied(delay);
         let mut ask = self.ask(self.applied);
@@ -257,7 +256,9 @@ impl Vehicle {
         if !self.armed || spooling {
             ask = Ask::still();
         }
-        ask.vz = ask.vz.clamp(-m.v_max_up, m.v_max_down);
+        ask.vz = ask
+            .vz
+            .clamp(-self.cfg.model.v_max_up, self.cfg.model.v_max_down);
         if matches!(self.applied, Control::Fall) || matches!(self.control, Control::Fall) {
             ask = Ask {
                 vz: 10.0,
@@ -276,19 +277,22 @@ impl Vehicle {
                 self.acc = [0.0; 3];
                 self.pos[2] = 0.0;
                 self.yaw_rate = 0.0;
-                self.response =
-                    ResponseState::settled(&m.horizontal, [self.pos[0], self.pos[1]], [0.0; 2]);
+                self.response = ResponseState::settled(
+                    &self.cfg.model.horizontal,
+                    [self.pos[0], self.pos[1]],
+                    [0.0; 2],
+                );
                 return;
             }
         }
 
         let a_h = self.horizontal(&ask, dt);
-        let mut dvz = if m.tau_z > 0.0 {
-            (ask.vz - self.vel[2]) * (dt / m.tau_z).min(1.0)
+        let mut dvz = if self.cfg.model.tau_z > 0.0 {
+            (ask.vz - self.vel[2]) * (dt / self.cfg.model.tau_z).min(1.0)
         } else {
             ask.vz - self.vel[2]
         };
-        dvz = dvz.clamp(-m.a_max_z * dt, m.a_max_z * dt);
+        dvz = dvz.clamp(-self.cfg.model.a_max_z * dt, self.cfg.model.a_max_z * dt);
         let acc = [a_h[0], a_h[1], dvz / dt];
         for (i, a) in acc.iter().enumerate() {
             self.acc[i] = *a;
@@ -301,7 +305,7 @@ impl Vehicle {
             YawCmd::Angle(y) => 2.0 * wrap_pi(y - self.yaw),
             YawCmd::Rate(r) => r,
         };
-        self.yaw_rate = rate.clamp(-m.yaw_rate_max, m.yaw_rate_max);
+        self.yaw_rate = rate.clamp(-self.cfg.model.yaw_rate_max, self.cfg.model.yaw_rate_max);
         self.yaw = wrap_pi(self.yaw + self.yaw_rate * dt);
 
         if self.pos[2] >= 0.0 && self.vel[2] >= 0.0 {
