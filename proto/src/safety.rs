@@ -24,8 +24,11 @@ const SWEEPS: usize = 24;
 const NEAR_SKIN: f64 = 1.0;
 /// A constraint violated by less than this (m/s) counts as met.
 const SLACK: f64 = 1e-6;
-/// `Safety::skip_slack` unless set (m/s).
-const SKIP_SLACK: f64 = 0.2;
+/// `Safety::skip_slack` unless set (m/s). It changes no command, only the work: of 0.1 to
+/// 0.8 m/s, 0.5 took the fewest instructions for the filter of a 250-vehicle flight (13 %
+/// fewer than 0.2) and of a 100-vehicle one through the narrow passage (6 % fewer), and as
+/// many offline.
+const SKIP_SLACK: f64 = 0.5;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetyFilter {
