@@ -63,6 +63,11 @@ fn micros(d: Duration) -> u64 {
     d.as_micros().min(u128::from(u64::MAX)) as u64
 }
 
+/// A value as the histograms count it (us): at least 1, at most a minute.
+fn clamp_us(us: u64) -> u64 {
+    us.clamp(1, HIGHEST_US)
+}
+
 fn ms(us: u64) -> f64 {
     us as f64 / 1e3
 }
@@ -73,9 +78,37 @@ impl Hist {
     }
 
     pub fn record_us(&mut self, us: u64) {
-        let us = us.clamp(1, HIGHEST_US);
+        let us = clamp_us(us);
         self.h.saturating_record(us);
         self.sum_us = self.sum_us.saturating_add(us);
+    }
+
+    /// The figures a histogram of these values alone would give, bit for bit, without one:
+    /// the values sorted stand for its counters (a quantile is the highest value equivalent
+    /// to the value at its rank, as [`Histogram::value_at_quantiles`] finds it). `values` are
+    /// clamped as counted, and left sorted. This histogram lends only its bucket layout.
+    fn figures_of(&self, values: &mut [u32]) -> Figures {
+        let n = values.len();
+        if n == 0 {
+            return Figures::default();
+        }
+        values.sort_unstable();
+        let h = &self.h;
+        let at = |q: f64| {
+            let rank = ((q * n as f64).ceil() as usize).clamp(1, n);
+            ms(h.highest_equivalent(u64::from(values[rank - 1])))
+        };
+        let sum = values
+            .iter()
+            .fold(0u64, |s, &v| s.saturating_add(u64::from(v)));
+        Figures {
+            count: n as u64,
+            p50: at(0.5),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: ms(h.highest_equivalent(u64::from(values[n - 1]))),
+            mean: sum as f64 / n as f64 / 1e3,
+        }
     }
 
     pub fn len(&self) -> u64 {
@@ -139,34 +172,22 @@ impl Hist {
     }
 }
 
-/// Values a [`Windowed`] holds before counting them. A flight of a hundred vehicles keeps
-/// 800 histograms of 9 KiB, far more than the caches hold, and each frame's record touched its
-/// histogram's header and a counter line, both cold: a tenth of the companion's CPU. Counted
-/// 32 at a time, the values of one stream (which cluster in a few counters) pay those loads
-/// once per batch; the figures are the same, since every reading counts the waiting values.
-const PENDING: usize = 32;
+/// Values a [`Windowed`] keeps as they are before it counts them in a histogram of its own.
+/// A window of a stream holds a few dozen values (a second of a 50 Hz stream); closing a
+/// window histogram walked its 2 300 counters three times (the figures, the merge into the
+/// run, the reset), for every stream of every vehicle each second: 4-8 % of a 250-vehicle
+/// flight. A window this full (a flood, or a long soak window) is counted as before.
+const WINDOW_VALUES: usize = 4096;
 
-/// A histogram per window and one for the whole run: the window's is merged into the run's
-/// when the window closes.
-#[derive(Clone, Debug)]
+/// The values of a window and of the whole run: the window's figures when it closes, then its
+/// values are counted into the run's histogram.
+#[derive(Clone, Debug, Default)]
 pub struct Windowed {
-    window: Hist,
+    /// The open window's values not yet in `spill` (us, clamped as a histogram counts them).
+    values: Vec<u32>,
+    /// The open window's histogram, once it has held [`WINDOW_VALUES`] values.
+    spill: Option<Box<Hist>>,
     run: Hist,
-    /// Values of the open window not yet in `window` (us, saturated at `u32::MAX`, far above
-    /// the histograms' minute).
-    pending: [u32; PENDING],
-    pending_len: usize,
-}
-
-impl Default for Windowed {
-    fn default() -> Self {
-        Self {
-            window: Hist::default(),
-            run: Hist::default(),
-            pending: [0; PENDING],
-            pending_len: 0,
-        }
-    }
 }
 
 impl Windowed {
@@ -175,23 +196,19 @@ impl Windowed {
     }
 
     pub fn record_us(&mut self, us: u64) {
-        self.pending[self.pending_len] = us.min(u64::from(u32::MAX)) as u32;
-        self.pending_len += 1;
-        if self.pending_len == PENDING {
-            self.flush();
+        if self.values.len() == WINDOW_VALUES {
+            let spill = self.spill.get_or_insert_with(Box::default);
+            for &v in &self.values {
+                spill.record_us(u64::from(v));
+            }
+            self.values.clear();
         }
-    }
-
-    fn flush(&mut self) {
-        for &us in &self.pending[..self.pending_len] {
-            self.window.record_us(u64::from(us));
-        }
-        self.pending_len = 0;
+        self.values.push(clamp_us(us) as u32);
     }
 
     /// Values recorded in all, the open window's included.
     pub fn count(&self) -> u64 {
-        self.run.len() + self.window.len() + self.pending_len as u64
+        self.run.len() + self.spill.as_ref().map_or(0, |h| h.len()) + self.values.len() as u64
     }
 
     /// The closed windows' histogram.
@@ -201,10 +218,25 @@ impl Windowed {
 
     /// The window's figures; then the window is folded into the run.
     pub fn close(&mut self) -> Figures {
-        self.flush();
-        let f = self.window.figures();
-        self.run.merge(&self.window);
-        self.window.reset();
+        let f = match &mut self.spill {
+            Some(spill) => {
+                for &v in &self.values {
+                    spill.record_us(u64::from(v));
+                }
+                let f = spill.figures();
+                self.run.merge(spill);
+                self.spill = None;
+                f
+            }
+            None => {
+                let f = self.run.figures_of(&mut self.values);
+                for &v in &self.values {
+                    self.run.record_us(u64::from(v));
+                }
+                f
+            }
+        };
+        self.values.clear();
         f
     }
 
@@ -216,12 +248,14 @@ impl Windowed {
     /// The run's histogram with the open window's values: the run's own when the window holds
     /// none (as after it closed), with no copy of its 9 KiB.
     pub fn run_with_window(&self) -> Cow<'_, Hist> {
-        if self.window.is_empty() && self.pending_len == 0 {
+        if self.spill.is_none() && self.values.is_empty() {
             return Cow::Borrowed(&self.run);
         }
         let mut all = self.run.clone();
-        all.merge(&self.window);
-        for &us in &self.pending[..self.pending_len] {
+        if let Some(spill) = &self.spill {
+            all.merge(spill);
+        }
+        for &us in &self.values {
             all.record_us(u64::from(us));
         }
         Cow::Owned(all)
@@ -249,17 +283,32 @@ mod tests {
         assert!((h.figures().max - 60_000.0).abs() / 60_000.0 < 0.01);
     }
 
-    /// Counting in batches changes no figure: windows of lengths around the batch size give
-    /// what one histogram fed every value directly gives, open window included.
+    /// Keeping a window's values changes no figure: windows of every length, up to past the
+    /// point where a window is counted in a histogram of its own, give what one histogram fed
+    /// every value directly gives, bit for bit, open window included. The values cover the
+    /// whole range, with repeats, below 1 us and above a minute (both clamped).
     #[test]
-    fn batched_counting_gives_the_figures_of_direct_counting() {
+    fn windows_kept_as_values_give_the_figures_of_a_histogram() {
         let mut w = Windowed::default();
         let (mut direct_run, mut k) = (Hist::default(), 0u64);
-        for window in [0usize, 1, 31, 32, 33, 64, 95, 7] {
+        let sizes = [0usize, 1, 2, 3, 31, 32, 33, 64, 95, 7, 1000];
+        let edges = [
+            WINDOW_VALUES - 1,
+            WINDOW_VALUES,
+            WINDOW_VALUES + 1,
+            3 * WINDOW_VALUES,
+        ];
+        for window in sizes.into_iter().chain(edges) {
             let mut direct = Hist::default();
             for _ in 0..window {
-                // Spread over four decades, with repeats.
-                let us = 1 + (k * 7919) % 40_000;
+                let us = match k % 97 {
+                    0 => 0,
+                    1 => 2 * HIGHEST_US,
+                    // Over four decades, with repeats.
+                    2..50 => 1 + (k * 7919) % 40_000,
+                    // Log-spread across the whole range.
+                    _ => (10f64.powf((k * 104_729 % 7_781) as f64 / 1_000.0)) as u64,
+                };
                 k += 1;
                 w.record_us(us);
                 direct.record_us(us);
