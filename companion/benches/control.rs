@@ -4,7 +4,9 @@
 //!
 //! `numpy_anchor` times the reference narrow-passage run beside a numpy port of the published
 //! loop (`benches/numpy_reference.py`, in a venv it creates under the target directory) and
-//! prints both medians and their ratio: `cargo bench -p companion --bench control -- numpy_anchor`.
+//! prints both medians and their ratio, then times the two by turns, a pair of batches at a
+//! time, and prints the median of the pairs' ratios:
+//! `cargo bench -p companion --bench control -- numpy_anchor`.
 
 mod anchor;
 
@@ -140,6 +142,7 @@ fn numpy_anchor(c: &mut Criterion) {
         b.iter_custom(|iters| py.record(iters, numpy.time(iters)))
     });
     group.finish();
+    let pairs = interleaved_ratios(&sc, &mut numpy);
     drop(numpy);
     if let (Some(r), Some(p)) = (rust.median(rust_samples), py.median(numpy_samples)) {
         println!(
@@ -153,6 +156,33 @@ fn numpy_anchor(c: &mut Criterion) {
             checked.max_position_diff
         );
     }
+    let (lo, mid, hi) = (pairs[0], pairs[pairs.len() / 2], pairs[pairs.len() - 1]);
+    println!(
+        "reference narrow-passage run, interleaved: {} pairs of {RUST_RUNS_PER_PAIR} rust runs \
+         and one numpy run, each pair's ratio: median {mid:.0}x (from {lo:.0}x to {hi:.0}x)",
+        pairs.len()
+    );
+}
+
+/// Rust runs in each interleaved pair: about as long as the one numpy run beside it.
+const RUST_RUNS_PER_PAIR: u32 = 500;
+
+/// The two loops timed by turns, a pair at a time, each pair's ratio sorted: the groups above
+/// run one after the other, so a host that speeds up or slows down between them moves their
+/// ratio, where it moves both halves of a pair alike.
+fn interleaved_ratios(sc: &Scenario, numpy: &mut anchor::Numpy) -> Vec<f64> {
+    let mut ratios: Vec<f64> = (0..15)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..RUST_RUNS_PER_PAIR {
+                black_box(run_to_goal(sc).step_index());
+            }
+            let rust = t.elapsed().as_secs_f64() / f64::from(RUST_RUNS_PER_PAIR);
+            numpy.time(1).as_secs_f64() / rust
+        })
+        .collect();
+    ratios.sort_by(f64::total_cmp);
+    ratios
 }
 
 /// `companion simulate` as a user runs it: the whole process (start, scenario parsing, the run,
