@@ -2,7 +2,7 @@
 //! and the speed limit. Pure: positions in, velocity commands out.
 
 use crate::behaviour;
-use crate::geom::{TINY, Vec2, pair_fallback, saturate};
+use crate::geom::{MIN_HEADING_SPEED, TINY, Vec2, pair_fallback, saturate};
 use crate::grid::NeighbourGrid;
 use crate::params::{Params, ReconfigurationRange};
 use crate::vshape::{WingBearings, leader_index};
@@ -154,9 +154,6 @@ pub struct FormationFrame {
     pub heading: Vec2,
     wings: WingBearings,
 }
-
-/// Below this speed (m/s) a velocity has no heading (as [`crate::geom::heading_of`]).
-const MIN_HEADING_SPEED: f64 = 1e-9;
 
 /// The largest squared norm whose root is at most [`MIN_HEADING_SPEED`]: `|v|^2 > this`
 /// exactly when `|v| > MIN_HEADING_SPEED` (the root is correctly rounded, so monotonic), and

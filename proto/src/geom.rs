@@ -121,10 +121,13 @@ pub fn closest_on_edge(p: Vec2, a: Vec2, ab: Vec2, inv_len2: f64) -> Vec2 {
     a + ab * t
 }
 
+/// Below this speed (m/s) a velocity has no heading.
+pub const MIN_HEADING_SPEED: f64 = 1e-9;
+
 /// Heading (radians) of a velocity, or `None` when the velocity is too small to define one.
 #[inline]
 pub fn heading_of(v: Vec2) -> Option<f64> {
-    if v.norm() > 1e-9 {
+    if v.norm() > MIN_HEADING_SPEED {
         Some(v.y.atan2(v.x))
     } else {
         None

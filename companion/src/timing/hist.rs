@@ -83,6 +83,13 @@ impl Hist {
         self.sum_us = self.sum_us.saturating_add(us);
     }
 
+    /// Counts every value of `values` (us, as [`Hist::record_us`]).
+    fn record_all(&mut self, values: &[u32]) {
+        for &us in values {
+            self.record_us(u64::from(us));
+        }
+    }
+
     /// The figures a histogram of these values alone would give, bit for bit, without one:
     /// the values sorted stand for its counters (a quantile is the highest value equivalent
     /// to the value at its rank, as [`Histogram::value_at_quantiles`] finds it). `values` are
@@ -197,10 +204,9 @@ impl Windowed {
 
     pub fn record_us(&mut self, us: u64) {
         if self.values.len() == WINDOW_VALUES {
-            let spill = self.spill.get_or_insert_with(Box::default);
-            for &v in &self.values {
-                spill.record_us(u64::from(v));
-            }
+            self.spill
+                .get_or_insert_with(Box::default)
+                .record_all(&self.values);
             self.values.clear();
         }
         self.values.push(clamp_us(us) as u32);
@@ -220,9 +226,7 @@ impl Windowed {
     pub fn close(&mut self) -> Figures {
         let f = match &mut self.spill {
             Some(spill) => {
-                for &v in &self.values {
-                    spill.record_us(u64::from(v));
-                }
+                spill.record_all(&self.values);
                 let f = spill.figures();
                 self.run.merge(spill);
                 self.spill = None;
@@ -230,9 +234,7 @@ impl Windowed {
             }
             None => {
                 let f = self.run.figures_of(&mut self.values);
-                for &v in &self.values {
-                    self.run.record_us(u64::from(v));
-                }
+                self.run.record_all(&self.values);
                 f
             }
         };
@@ -255,9 +257,7 @@ impl Windowed {
         if let Some(spill) = &self.spill {
             all.merge(spill);
         }
-        for &us in &self.values {
-            all.record_us(u64::from(us));
-        }
+        all.record_all(&self.values);
         Cow::Owned(all)
     }
 }
