@@ -71,6 +71,11 @@ pub fn pair_fallback(i: usize, j: usize) -> Vec2 {
     if i < j { u } else { -u }
 }
 
+/// A squared norm below `v_max^2 SURELY_WITHIN` (as computed) has a root below `v_max` by
+/// more than the root's rounding, whatever the rounding of the squares: so its vector is
+/// returned as the full test would return it, bit for bit.
+const SURELY_WITHIN: f64 = 1.0 - 1e-12;
+
 /// Clips `v` to norm `v_max` and guarantees a finite result.
 ///
 /// Finite input is clipped by norm. Non-finite input (an unguarded singular term) keeps the
@@ -78,6 +83,18 @@ pub fn pair_fallback(i: usize, j: usize) -> Vec2 {
 /// components count as zero. This is the last line that keeps NaN out of every set-point.
 #[inline]
 pub fn saturate(v: Vec2, v_max: f64) -> Vec2 {
+    // Surely within v_max: the root, which ends the chain from one UAV's command to the next
+    // one's in a sequential update, would only confirm it (see `SURELY_WITHIN`). Not a
+    // number, infinities and overflow fail the test and take the full path.
+    if v_max > 0.0 && v.norm_squared() < v_max * v_max * SURELY_WITHIN {
+        return v;
+    }
+    clip(v, v_max)
+}
+
+/// [`saturate`] without its shortcut.
+#[inline]
+fn clip(v: Vec2, v_max: f64) -> Vec2 {
     if v.x.is_finite() && v.y.is_finite() {
         let n = v.norm();
         if n > v_max && n.is_finite() {
@@ -161,6 +178,34 @@ mod tests {
         }
         assert_eq!(saturate(v2(f64::INFINITY, 1.0), 2.0), v2(2.0, 0.0));
         assert_eq!(saturate(v2(f64::NAN, f64::NAN), 2.0), v2(0.0, 0.0));
+    }
+
+    /// Around the limit, from far inside to just past it, for limits of every scale: the
+    /// shortcut returns what the full test does, bit for bit.
+    #[test]
+    fn saturate_shortcut_is_the_full_test() {
+        let (mut checked, mut short) = (0, 0);
+        for v_max in [2.0, 1.0, 0.3, 1e-3, 7.25, 1e6, 3.0f64.sqrt()] {
+            for k in 0..4000 {
+                let theta = k as f64 * 0.618_033_988_749_895;
+                // Ulp by ulp around the limit and around the shortcut's edge, then from
+                // v_max (1 - 2e-9) to v_max (1 + 2e-9).
+                let scale = match k {
+                    0..1500 => 1.0 + (k as f64 - 750.0) * f64::EPSILON,
+                    1500..3000 => 1.0 - 5e-13 + (k as f64 - 2250.0) * f64::EPSILON,
+                    _ => 1.0 + (k as f64 - 3500.0) * 4e-12,
+                };
+                let v = unit_at(theta) * (v_max * scale);
+                let (a, b) = (saturate(v, v_max), clip(v, v_max));
+                assert_eq!((a.x.to_bits(), a.y.to_bits()), (b.x.to_bits(), b.y.to_bits()));
+                short += usize::from(v.norm_squared() < v_max * v_max * SURELY_WITHIN);
+                checked += 1;
+            }
+        }
+        assert_eq!(checked, 28_000);
+        // Both ways are taken, each many times.
+        assert!((7_000..21_000).contains(&short), "{short} of {checked} cut short");
+        assert_eq!(saturate(v2(0.3, 0.4), -2.0), clip(v2(0.3, 0.4), -2.0));
     }
 
     #[test]
