@@ -223,7 +223,7 @@ impl Polygon {
     /// one unit, which the behaviour stack keeps busy).
     #[inline]
     pub(super) fn surely_beyond(&self, p: Vec2, range: f64) -> bool {
-        self.bbox_distance2(p) > range * range * (1.0 + 1e-9)
+        surely_farther(self.bbox_distance2(p), range)
     }
 
     /// Squared distance from `p` to the bounding box: a cheap lower bound of the squared
@@ -234,6 +234,13 @@ impl Polygon {
         let dy = (self.bbox_min.y - p.y).max(0.0).max(p.y - self.bbox_max.y);
         dx * dx + dy * dy
     }
+}
+
+/// Whether a squared distance `d2`, as computed, is certainly of a distance beyond `range`:
+/// compared with a margin far above the rounding of the squares, so no root is taken.
+#[inline]
+fn surely_farther(d2: f64, range: f64) -> bool {
+    d2 > range * range * (1.0 + 1e-9)
 }
 
 /// What [`Polygon::search`] found.

@@ -10,7 +10,7 @@
 //! order and by the same expressions, give bit for bit what the full search would, and the
 //! inside test, exact away from the boundary, would give the same answer.
 
-use super::Polygon;
+use super::{Polygon, surely_farther};
 use crate::geom::Vec2;
 use crate::world::Boundary;
 
@@ -100,7 +100,12 @@ impl Polygon {
             if seen.beyond(range) {
                 return None;
             }
-            return Some(self.closest_held(p, seen));
+            let s = self.search(p, seen.candidates.iter().copied(), |_| {});
+            // Outside and surely farther than the range: the distance's root is not needed.
+            if !seen.inside && surely_farther(s.best, range) {
+                return None;
+            }
+            return Some(s.boundary(p, seen.inside));
         }
         if self.surely_beyond(p, range) {
             return None;
