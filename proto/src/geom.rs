@@ -197,14 +197,20 @@ mod tests {
                 };
                 let v = unit_at(theta) * (v_max * scale);
                 let (a, b) = (saturate(v, v_max), clip(v, v_max));
-                assert_eq!((a.x.to_bits(), a.y.to_bits()), (b.x.to_bits(), b.y.to_bits()));
+                assert_eq!(
+                    (a.x.to_bits(), a.y.to_bits()),
+                    (b.x.to_bits(), b.y.to_bits())
+                );
                 short += usize::from(v.norm_squared() < v_max * v_max * SURELY_WITHIN);
                 checked += 1;
             }
         }
         assert_eq!(checked, 28_000);
         // Both ways are taken, each many times.
-        assert!((7_000..21_000).contains(&short), "{short} of {checked} cut short");
+        assert!(
+            (7_000..21_000).contains(&short),
+            "{short} of {checked} cut short"
+        );
         assert_eq!(saturate(v2(0.3, 0.4), -2.0), clip(v2(0.3, 0.4), -2.0));
     }
 

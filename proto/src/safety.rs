@@ -234,22 +234,26 @@ impl Sweeps {
     /// `near`; whether any was violated.
     fn sweep_all(&mut self, all: &[PairConstraint], skip: f64, u: &mut [Vec2]) -> bool {
         self.drift.fill(0.0);
-        self.near.clear();
+        // Borrowed apart, so that the stores through `u` and the slices do not make the
+        // compiler reload `near`'s length and pointer for every constraint.
+        let (drift, settled, near) = (&mut self.drift[..], &mut self.settled[..], &mut self.near);
+        near.clear();
         let mut violated = false;
         for c in all {
-            let slack = settle(c, u, &mut self.drift, &mut self.settled);
+            let slack = settle(c, u, drift, settled);
             violated |= slack == 0.0;
             if slack < skip {
-                self.near.push(*c);
+                near.push(*c);
             }
         }
         violated
     }
 
     fn sweep_near(&mut self, u: &mut [Vec2]) -> bool {
+        let (drift, settled) = (&mut self.drift[..], &mut self.settled[..]);
         let mut violated = false;
         for c in &self.near {
-            violated |= settle(c, u, &mut self.drift, &mut self.settled) == 0.0;
+            violated |= settle(c, u, drift, settled) == 0.0;
         }
         violated
     }
