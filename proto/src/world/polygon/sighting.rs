@@ -10,7 +10,7 @@
 //! order and by the same expressions, give bit for bit what the full search would, and the
 //! inside test, exact away from the boundary, would give the same answer.
 
-use super::{Polygon, surely_farther};
+use super::{Polygon, Search, surely_farther};
 use crate::geom::Vec2;
 use crate::world::Boundary;
 
@@ -100,7 +100,7 @@ impl Polygon {
             if seen.beyond(range) {
                 return None;
             }
-            let s = self.search(p, seen.candidates.iter().copied(), |_| {});
+            let s = self.search_held(p, seen);
             // Outside and surely farther than the range: the distance's root is not needed.
             if !seen.inside && surely_farther(s.best, range) {
                 return None;
@@ -116,8 +116,13 @@ impl Polygon {
     /// The answer of a sighting that holds at `p`: its candidate edges alone.
     #[inline(always)]
     fn closest_held(&self, p: Vec2, seen: &Sighting) -> Boundary {
-        let s = self.search(p, seen.candidates.iter().copied(), |_| {});
-        s.boundary(p, seen.inside)
+        self.search_held(p, seen).boundary(p, seen.inside)
+    }
+
+    /// The search of a sighting's candidate edges alone.
+    #[inline(always)]
+    fn search_held(&self, p: Vec2, seen: &Sighting) -> Search {
+        self.search(p, seen.candidates.iter().copied(), |_| {})
     }
 
     /// A full search from `p` that replaces the sighting: out of line, so that the answers
